@@ -2,7 +2,7 @@
 
 This module is the readable, vectorised-numpy statement of the method: obstacles are stacked into
 arrays and every quantity is computed for all of them at once. The generator's hot loop runs the
-same equations compiled with numba (``motion._kernels``); the tests hold the two to each other and
+same equations compiled with numba (``motion.kernels``); the tests hold the two to each other and
 to the reference values of METHOD.md section 8.
 
 Per obstacle i, with d = |p - c|, f = h^(-1/(2m)), dl = f d (centre-to-surface distance along the
@@ -12,8 +12,8 @@ ray through p), the clearance along the ray is ``gap = d - dl`` and the barrier 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -127,7 +127,9 @@ def ppc_terms(obs: ObstacleArrays, barrier: Barrier, p: ArrayLike) -> NDArray[np
     return -(obs.gain * xi * dxi)[:, None] * direction(geo)
 
 
-def ppc_signal(obstacles: Sequence[Obstacle], p: ArrayLike, target: ArrayLike, p0: ArrayLike) -> NDArray[np.float64]:
+def ppc_signal(
+    obstacles: Sequence[Obstacle], p: ArrayLike, target: ArrayLike, p0: ArrayLike
+) -> NDArray[np.float64]:
     """Summed PPC avoidance signal u_h (n,) at p for obstacles activated at p0 with target pT (eq. 28)."""
     p = np.asarray(p, dtype=float)
     obs = ObstacleArrays.stack(obstacles, p.size)

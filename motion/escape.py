@@ -44,7 +44,7 @@ eta, each followed at once by re-activation of every obstacle from the current s
 paper's start-of-motion setup: the current position lies inside each new barrier set
 (rho >= its clearance, eta > 0) and the barrier term grows without bound at the set's edges for
 any kh > 0 (the gains are only ever scaled by positive factors, never to zero). Independently of
-the gains, the integrator (motion._kernels) refuses any sub-step that would leave the admissible
+the gains, the integrator (motion.kernels) refuses any sub-step that would leave the admissible
 set. Nothing here moves the state itself; free sight is asked only to choose good sub-targets.
 
 Why it ends: the last target is always the final one, whose asymptotic stability the paper
@@ -128,7 +128,10 @@ class EscapePlanner:
         gen = self.gen
         dist = float(np.linalg.norm(gen._p - gen._target))
         nominal = gen.dynamics.beta / gen.dynamics.alpha * dist
-        slow = dist > max(self.options.reach_tolerance, 1e-3) and float(np.linalg.norm(gen._v)) < self.options.stall_ratio * nominal
+        slow = (
+            dist > max(self.options.reach_tolerance, 1e-3)
+            and float(np.linalg.norm(gen._v)) < self.options.stall_ratio * nominal
+        )
         self._stalled_for = self._stalled_for + elapsed if slow else 0.0
         return self._stalled_for >= watch
 
@@ -179,7 +182,10 @@ class EscapePlanner:
         self._s = self._project(p)
         # Handover: past every obstacle and in free sight of the target, or at the path's end.
         at_end = self._s >= self._cum[-1] - 0.25 * self._lookahead
-        if at_end or (past_all(shapes, p[None, :], goal)[0] and segments_free(shapes, p[None, :], goal[None, :], _sight_level(shapes, p))[0]):
+        if at_end or (
+            past_all(shapes, p[None, :], goal)[0]
+            and segments_free(shapes, p[None, :], goal[None, :], _sight_level(shapes, p))[0]
+        ):
             self._finish()
             return
         # Progress along the path against what the nominal system would make towards the
@@ -237,7 +243,9 @@ class EscapePlanner:
         projection (a path that turns back near itself must not be short-cut through a wall)."""
         a, b = self._path[:-1], self._path[1:]
         d = b - a
-        t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0)
+        t = np.clip(
+            np.einsum("ij,ij->i", p - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-18), 0.0, 1.0
+        )
         s = self._cum[:-1] + t * (self._cum[1:] - self._cum[:-1])
         dist = np.linalg.norm(a + t[:, None] * d - p, axis=1)
         window = (s >= self._s) & (s <= self._s + 1.5 * self._lookahead)
@@ -362,7 +370,9 @@ def segments_free(shapes, a: NDArray[np.float64], b: NDArray[np.float64], level)
     dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
     for s in shapes:
         t = np.clip(np.einsum("ij,ij->i", s.center - a, d) / dd, 0.0, 1.0)
-        near = np.linalg.norm(a + t[:, None] * d - s.center, axis=1) <= level * float(np.linalg.norm(s.semi_axes))
+        near = np.linalg.norm(a + t[:, None] * d - s.center, axis=1) <= level * float(
+            np.linalg.norm(s.semi_axes)
+        )
         idx = np.flatnonzero(near & ok)
         if not len(idx):
             continue
@@ -392,7 +402,9 @@ def _shortcut(shapes, nodes: NDArray[np.float64], path: list[int], start_level: 
     return out
 
 
-def _dijkstra(n: int, edges: NDArray[np.int64], dist: NDArray[np.float64], src: int, dst: int) -> list[int] | None:
+def _dijkstra(
+    n: int, edges: NDArray[np.int64], dist: NDArray[np.float64], src: int, dst: int
+) -> list[int] | None:
     adj: list[list[int]] = [[] for _ in range(n)]
     for i, j in edges:
         adj[i].append(j)

@@ -20,20 +20,17 @@ current state, exactly as the paper does at the start of a motion:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motion import _kernels
+from motion import kernels
 from motion.avoidance import Barrier, Obstacle, ObstacleArrays, geometry, transformed_error
+from motion.errors import GeneratorError
 from motion.escape import EscapePlanner
 from motion.superellipsoid import levels as shape_levels
-
-
-class GeneratorError(ValueError):
-    """The generator cannot start or continue safely (the message names the obstacle)."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +80,15 @@ class GeneratorOptions:
     def __post_init__(self) -> None:
         if self.deactivation not in ("rule", "fade", "off"):
             raise ValueError(f"deactivation: expected 'rule', 'fade' or 'off', got {self.deactivation!r}")
-        for name in ("stall_time", "stall_ratio", "gains_watch", "escape_lookahead", "follow_gain_scale", "follow_timeout", "follow_progress"):
+        for name in (
+            "stall_time",
+            "stall_ratio",
+            "gains_watch",
+            "escape_lookahead",
+            "follow_gain_scale",
+            "follow_timeout",
+            "follow_progress",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
@@ -129,7 +134,7 @@ class Generator:
         self.time = float(time)
         p = _vector("start", start)
         self.dim = p.size
-        # p, v, current target, cached avoidance signal (see motion._kernels for the layout)
+        # p, v, current target, cached avoidance signal (see motion.kernels for the layout)
         self._state = np.zeros((4, self.dim))
         self._p, self._v, self._target, self._u = self._state
         self._p[:] = p
@@ -138,10 +143,17 @@ class Generator:
         self._row_p = np.empty((1, self.dim))
         self._row_v = np.empty((1, self.dim))
         self._since_check = 0
-        self._cfg = np.array([
-            dynamics.alpha, dynamics.beta, self.dt, _DEACTIVATION[options.deactivation],
-            1.0 / options.fade_time, options.reactivate_gap, options.max_halvings,
-        ])
+        self._cfg = np.array(
+            [
+                dynamics.alpha,
+                dynamics.beta,
+                self.dt,
+                _DEACTIVATION[options.deactivation],
+                1.0 / options.fade_time,
+                options.reactivate_gap,
+                options.max_halvings,
+            ]
+        )
         self._obstacles: list[Obstacle] = []
         self._counters = np.zeros(4, dtype=np.int64)
         self.events: list[dict] = []
@@ -188,7 +200,12 @@ class Generator:
     def counters(self) -> dict[str, int]:
         """Rejected sub-steps, refused steps, deactivations and re-activations so far."""
         c = self._counters
-        return {"subdivisions": int(c[0]), "stops": int(c[1]), "deactivations": int(c[2]), "reactivations": int(c[3])}
+        return {
+            "subdivisions": int(c[0]),
+            "stops": int(c[1]),
+            "deactivations": int(c[2]),
+            "reactivations": int(c[3]),
+        }
 
     @property
     def status(self) -> str:
@@ -298,9 +315,18 @@ class Generator:
     # -- stepping -------------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one control cycle of ``dt`` seconds."""
-        _kernels.advance(
-            self._state, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par, self._cfg,
-            1, self._row_p, self._row_v, self._min_level, self._counters,
+        kernels.advance(
+            self._state,
+            self._arr.center,
+            self._arr.semi_axes,
+            self._arr.rotation,
+            self._par,
+            self._cfg,
+            1,
+            self._row_p,
+            self._row_v,
+            self._min_level,
+            self._counters,
         )
         self.time += self.dt
         if self._escape is not None:
@@ -317,12 +343,25 @@ class Generator:
         done = 0
         while done < n_steps:
             # Stall checks need a look every few cycles, not every cycle.
-            chunk = n_steps - done if self._escape is None else min(n_steps - done, ESCAPE_CHECK_EVERY - self._since_check)
+            chunk = (
+                n_steps - done
+                if self._escape is None
+                else min(n_steps - done, ESCAPE_CHECK_EVERY - self._since_check)
+            )
             dest_p = out_p[done : done + chunk] if record else out_p
             dest_v = out_v[done : done + chunk] if record else out_v
-            _kernels.advance(
-                self._state, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par, self._cfg,
-                chunk, dest_p, dest_v, self._min_level, self._counters,
+            kernels.advance(
+                self._state,
+                self._arr.center,
+                self._arr.semi_axes,
+                self._arr.rotation,
+                self._par,
+                self._cfg,
+                chunk,
+                dest_p,
+                dest_v,
+                self._min_level,
+                self._counters,
             )
             self.time += chunk * self.dt
             done += chunk
@@ -339,7 +378,7 @@ class Generator:
         """Avoidance signal u_h (n,) of the active obstacles at a position (default: current)."""
         p = self._p if position is None else _vector("position", position, self.dim)
         u = np.zeros(self.dim)
-        _kernels.signal_at(p, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par, u)
+        kernels.signal_at(p, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par, u)
         return u
 
     def lyapunov(self) -> float:
@@ -347,7 +386,9 @@ class Generator:
         xi = transformed_error(self._arr, Barrier(self._rho, self._gap_target), self._p)
         active = self._active > 0.5
         pot = float(np.sum((self._gain * self._weight * xi**2)[active]))
-        return 0.5 * (self.dynamics.beta * float(np.sum((self._p - self._target) ** 2)) + pot + float(self._v @ self._v))
+        return 0.5 * (
+            self.dynamics.beta * float(np.sum((self._p - self._target) ** 2)) + pot + float(self._v @ self._v)
+        )
 
     # -- internals ------------------------------------------------------------------------------
     def _index(self, obstacle_id: str) -> int:
@@ -358,7 +399,9 @@ class Generator:
 
     def _check_outside(self, obstacle: Obstacle, point: NDArray[np.float64], what: str) -> None:
         if obstacle.shape.dim != self.dim:
-            raise GeneratorError(f"obstacle {obstacle.id!r}: has dimension {obstacle.shape.dim}, the space has {self.dim}")
+            raise GeneratorError(
+                f"obstacle {obstacle.id!r}: has dimension {obstacle.shape.dim}, the space has {self.dim}"
+            )
         level = float(obstacle.shape.level(point))
         if not level > 1.0 + 1e-9:
             raise GeneratorError(
@@ -385,17 +428,21 @@ class Generator:
         activation state of ``previous`` (obstacles kept, in order), the others start fresh."""
         k = len(self._obstacles)
         par = np.zeros((k, 8))
-        par[:, _kernels.PAR_W] = 1.0
-        par[:, _kernels.PAR_ACTIVE] = 1.0
-        par[:, _kernels.PAR_GAP_OFF] = np.inf
+        par[:, kernels.PAR_W] = 1.0
+        par[:, kernels.PAR_ACTIVE] = 1.0
+        par[:, kernels.PAR_GAP_OFF] = np.inf
         if previous is not None:
             par[: len(previous)] = previous[:k]
-        par[:, _kernels.PAR_M] = self._arr.exponent
-        par[:, _kernels.PAR_ETA] = self._arr.eta
+        par[:, kernels.PAR_M] = self._arr.exponent
+        par[:, kernels.PAR_ETA] = self._arr.eta
         self._par = par
         # named views of the columns
-        self._gain, self._gap_target, self._rho = par[:, _kernels.PAR_GAIN], par[:, _kernels.PAR_GT], par[:, _kernels.PAR_RHO]
-        self._weight, self._active = par[:, _kernels.PAR_W], par[:, _kernels.PAR_ACTIVE]
+        self._gain, self._gap_target, self._rho = (
+            par[:, kernels.PAR_GAIN],
+            par[:, kernels.PAR_GT],
+            par[:, kernels.PAR_RHO],
+        )
+        self._weight, self._active = par[:, kernels.PAR_W], par[:, kernels.PAR_ACTIVE]
 
     def _activate(self, idx: NDArray[np.int64]) -> None:
         """(Re-)activate obstacles idx with p0 = current position and the current target."""
@@ -409,12 +456,14 @@ class Generator:
             self._gain[idx] = self._arr.gain[idx] * gain_scale
             self._weight[idx] = 1.0
             self._active[idx] = 1.0
-            self._par[idx, _kernels.PAR_GAP_OFF] = np.inf
+            self._par[idx, kernels.PAR_GAP_OFF] = np.inf
         self._refresh()
 
     def _refresh(self) -> bool:
         """Recompute the cached signal after an event; False if the state is not admissible."""
-        return bool(_kernels.refresh(self._state, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par))
+        return bool(
+            kernels.refresh(self._state, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par)
+        )
 
     def _record_levels(self) -> None:
         np.minimum(self._min_level, self.levels(), out=self._min_level)

@@ -14,15 +14,14 @@ Positions are in metres (task space) or radians (configuration space), in the fr
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-
-class ShapeError(ValueError):
-    """A superellipsoid description is malformed (the message names the field)."""
+from motion.errors import ShapeError
 
 
 def quaternion_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
@@ -109,18 +108,33 @@ class Superellipsoid:
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
-    def trusted(cls, center: NDArray[np.float64], semi_axes: NDArray[np.float64], exponent: float, rotation: NDArray[np.float64]) -> Superellipsoid:
+    def trusted(
+        cls,
+        center: NDArray[np.float64],
+        semi_axes: NDArray[np.float64],
+        exponent: float,
+        rotation: NDArray[np.float64],
+    ) -> Superellipsoid:
         """Construct without validation, for hot paths (fitting) whose arrays are valid by
         construction: finite, positive semi-axes, m >= 1, orthonormal rotation. The arrays are
         taken as they are (not copied)."""
         self = object.__new__(cls)
-        for name, value in (("center", center), ("semi_axes", semi_axes), ("exponent", float(exponent)), ("rotation", rotation)):
+        for name, value in (
+            ("center", center),
+            ("semi_axes", semi_axes),
+            ("exponent", float(exponent)),
+            ("rotation", rotation),
+        ):
             object.__setattr__(self, name, value)
         return self
 
     @classmethod
     def from_quaternion(
-        cls, center: ArrayLike, semi_axes: ArrayLike, exponent: float = 1.0, quaternion: ArrayLike | None = None
+        cls,
+        center: ArrayLike,
+        semi_axes: ArrayLike,
+        exponent: float = 1.0,
+        quaternion: ArrayLike | None = None,
     ) -> Superellipsoid:
         """3-D superellipsoid with rotation given as a quaternion ``[w, x, y, z]``."""
         rot = None
@@ -152,7 +166,9 @@ class Superellipsoid:
             "m": self.exponent,
         }
         if not self.is_axis_aligned:
-            out["rotation"] = matrix_to_quaternion(self.rotation).tolist() if self.dim == 3 else self.rotation.tolist()
+            out["rotation"] = (
+                matrix_to_quaternion(self.rotation).tolist() if self.dim == 3 else self.rotation.tolist()
+            )
         return out
 
     # -- properties ---------------------------------------------------------------------------
@@ -245,7 +261,14 @@ class Superellipsoid:
             return np.sign(x) * np.abs(x) ** e
 
         a, b, c = self.semi_axes
-        local = np.stack([a * spow(np.cos(E)) * spow(np.cos(W)), b * spow(np.cos(E)) * spow(np.sin(W)), c * spow(np.sin(E))], -1)
+        local = np.stack(
+            [
+                a * spow(np.cos(E)) * spow(np.cos(W)),
+                b * spow(np.cos(E)) * spow(np.sin(W)),
+                c * spow(np.sin(E)),
+            ],
+            -1,
+        )
         vertices = local.reshape(-1, 3) @ self.rotation.T + self.center
         faces = []
         for i in range(nu):
@@ -271,7 +294,9 @@ def levels(shapes: Sequence[Superellipsoid], points: ArrayLike) -> NDArray[np.fl
     axes = np.stack([s.semi_axes for s in shapes])
     rotations = np.stack([s.rotation for s in shapes])
     e = np.array([2.0 * s.exponent for s in shapes])[:, None, None]
-    local = np.abs(np.einsum("kpi,kij->kpj", p[None, :, :] - centers[:, None, :], rotations) / axes[:, None, :])
+    local = np.abs(
+        np.einsum("kpi,kij->kpj", p[None, :, :] - centers[:, None, :], rotations) / axes[:, None, :]
+    )
     big = np.max(local, axis=-1, keepdims=True)
     safe = np.where(big > 0, big, 1.0)
     return big[..., 0] * np.sum((local / safe) ** e, axis=-1) ** (1.0 / e[..., 0])

@@ -20,7 +20,9 @@ from perception.frames import Intrinsics
 
 
 @lru_cache(maxsize=8)
-def _rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float, stride: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+def _rays(
+    width: int, height: int, fx: float, fy: float, cx: float, cy: float, stride: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     u = (np.arange(0, width, stride, dtype=np.float32) - np.float32(cx)) / np.float32(fx)
     v = (np.arange(0, height, stride, dtype=np.float32) - np.float32(cy)) / np.float32(fy)
     u.setflags(write=False)
@@ -58,22 +60,32 @@ def backproject(z: NDArray[np.float32], intr: Intrinsics, stride: int = 1) -> ND
     return out
 
 
-def pixel_points(z: NDArray[np.float32], rows: NDArray[np.intp], cols: NDArray[np.intp], intr: Intrinsics, stride: int = 1) -> NDArray[np.float32]:
+def pixel_points(
+    z: NDArray[np.float32], rows: NDArray[np.intp], cols: NDArray[np.intp], intr: Intrinsics, stride: int = 1
+) -> NDArray[np.float32]:
     """Camera-frame points (k, 3) of selected grid pixels only (cheaper than the whole grid)."""
     fu, fv = rays(intr, stride)
     d = z[rows, cols]
     return np.stack([d * fu[cols], d * fv[rows], d], axis=-1)
 
 
-def sample_points(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, stride: int, step: int) -> NDArray[np.float32]:
+def sample_points(
+    z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, stride: int, step: int
+) -> NDArray[np.float32]:
     """Camera-frame points (k, 3) of the valid pixels on every ``step``-th row and column of the grid."""
     rows, cols = np.nonzero(valid[::step, ::step])
     return pixel_points(z, rows * step, cols * step, intr, stride)
 
 
 @numba.njit(cache=True, nogil=True)
-def _flat_points(z: NDArray[np.float32], flat: NDArray[np.intp], fu: NDArray[np.float32], fv: NDArray[np.float32],
-                 R: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float32]:
+def _flat_points(
+    z: NDArray[np.float32],
+    flat: NDArray[np.intp],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+) -> NDArray[np.float32]:
     w = z.shape[1]
     inv_w = 1.0 / w
     out = np.empty((len(flat), 3), dtype=np.float32)
@@ -89,19 +101,42 @@ def _flat_points(z: NDArray[np.float32], flat: NDArray[np.intp], fu: NDArray[np.
     return out
 
 
-def flat_points(z: NDArray[np.float32], flat: NDArray[np.intp], intr: Intrinsics, stride: int,
-                T: NDArray[np.float64] | None = None) -> NDArray[np.float32]:
+def flat_points(
+    z: NDArray[np.float32],
+    flat: NDArray[np.intp],
+    intr: Intrinsics,
+    stride: int,
+    T: NDArray[np.float64] | None = None,
+) -> NDArray[np.float32]:
     """Points (k, 3) float32 of the grid pixels with flat indices ``flat`` (row-major), in the frame
     ``T`` maps the camera frame to (4x4; None: camera frame), in one pass without building the grid."""
     fu, fv = rays(intr, stride)
     T = np.eye(4) if T is None else np.asarray(T, dtype=np.float64)
-    return _flat_points(z, np.asarray(flat, dtype=np.intp), fu, fv, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
+    return _flat_points(
+        z,
+        np.asarray(flat, dtype=np.intp),
+        fu,
+        fv,
+        np.ascontiguousarray(T[:3, :3]),
+        np.ascontiguousarray(T[:3, 3]),
+    )
 
 
 @numba.njit(cache=True, nogil=True)
-def _seen_through(points: NDArray[np.float64], R: NDArray[np.float64], t: NDArray[np.float64], fx: float, fy: float,
-                  cx: float, cy: float, stride: int, z: NDArray[np.float32], valid: NDArray[np.bool_],
-                  tol_abs: float, tol_rel: float) -> NDArray[np.bool_]:
+def _seen_through(
+    points: NDArray[np.float64],
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    stride: int,
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    tol_abs: float,
+    tol_rel: float,
+) -> NDArray[np.bool_]:
     h, w = z.shape
     out = np.zeros(len(points), dtype=np.bool_)
     for k in range(len(points)):
@@ -119,12 +154,31 @@ def _seen_through(points: NDArray[np.float64], R: NDArray[np.float64], t: NDArra
     return out
 
 
-def seen_through(points: NDArray[np.floating], T_camera_frame: NDArray[np.float64], intr: Intrinsics, stride: int,
-                 z: NDArray[np.float32], valid: NDArray[np.bool_], tol_abs: float = 0.005, tol_rel: float = 0.01) -> NDArray[np.bool_]:
+def seen_through(
+    points: NDArray[np.floating],
+    T_camera_frame: NDArray[np.float64],
+    intr: Intrinsics,
+    stride: int,
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    tol_abs: float = 0.005,
+    tol_rel: float = 0.01,
+) -> NDArray[np.bool_]:
     """Which points (k, 3) (in the frame ``T_camera_frame`` maps to the camera frame) the camera saw
     through or saw: in view, with a valid grid depth ``z`` at their pixel beyond them or on them
     within ``tol_abs + tol_rel * depth`` metres. Out of view or without a reading: False (unknown)."""
     T = np.asarray(T_camera_frame, dtype=np.float64)
-    return _seen_through(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                         float(intr.fx), float(intr.fy), float(intr.cx), float(intr.cy), int(stride), z, valid,
-                         float(tol_abs), float(tol_rel))
+    return _seen_through(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(T[:3, :3]),
+        np.ascontiguousarray(T[:3, 3]),
+        float(intr.fx),
+        float(intr.fy),
+        float(intr.cx),
+        float(intr.cy),
+        int(stride),
+        z,
+        valid,
+        float(tol_abs),
+        float(tol_rel),
+    )

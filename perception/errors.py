@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from motion.errors import PPCError
 
-class PerceptionError(ValueError):
+
+class PerceptionError(PPCError):
     """Base of every error raised by ``perception`` (catch this to skip a frame and go on)."""
 
 

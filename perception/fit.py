@@ -94,7 +94,9 @@ class FitConfig:
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
-            raise ConfigError(f"FitConfig: out of range: {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}")
+            raise ConfigError(
+                f"FitConfig: out of range: {', '.join(f'{n}={getattr(self, n)!r}' for n in bad)}"
+            )
 
 
 @dataclass
@@ -118,7 +120,9 @@ class ObjectFit:
 
 
 @numba.njit(cache=True, nogil=True)
-def _yawed(points: NDArray[np.floating], yaw: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def _yawed(
+    points: NDArray[np.floating], yaw: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Points (k, 3) in the frame rotated by ``yaw`` about z, and their box there (lowest, highest)."""
     c, s = math.cos(yaw), math.sin(yaw)
     out = np.empty((points.shape[0], 3))
@@ -141,7 +145,9 @@ def _local(points: NDArray[np.floating], yaw: float) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True, nogil=True)
-def _slab_hulls(points: NDArray[np.floating], ids: NDArray[np.intp], slab: float, nslab: int, w: float) -> NDArray[np.float64]:
+def _slab_hulls(
+    points: NDArray[np.floating], ids: NDArray[np.intp], slab: float, nslab: int, w: float
+) -> NDArray[np.float64]:
     """For the points ``points[ids]``: per horizontal slab (at most ``nslab``, at least ``slab``
     thick), the 2-D hull vertices of the slab's points reduced to ``w``-wide columns, at the slab's
     lowest and highest z (see hull_vertices)."""
@@ -222,7 +228,9 @@ THREE_PIECE_RATIO = 0.5  # ... and halve the part's box volume
 SLABS = 32  # slabs per part at most: the prism over a slab overestimates a round top by ~1/(2 SLABS^2)
 
 
-def hull_vertices(points: NDArray[np.floating], slab: float, cell: float = 0.001, ids: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
+def hull_vertices(
+    points: NDArray[np.floating], slab: float, cell: float = 0.001, ids: NDArray[np.intp] | None = None
+) -> NDArray[np.float64]:
     """Vertices whose convex hull contains ``points`` (k, 3) (or ``points[ids]``): per horizontal
     slab (at most ``SLABS``, at least ``slab`` thick), the 2-D convex hull of the slab's points at
     its lowest and highest z.
@@ -230,7 +238,9 @@ def hull_vertices(points: NDArray[np.floating], slab: float, cell: float = 0.001
     To stay linear in the number of points, each slab's points are first reduced to the corners of
     the rectangles ``[x, x + cell] x [y_min, y_max]`` of ``cell``-wide columns (which contain them),
     so the hull is at most ``cell`` metres looser than the exact one."""
-    p = np.ascontiguousarray(points, dtype=points.dtype if points.dtype in (np.float32, np.float64) else np.float64)
+    p = np.ascontiguousarray(
+        points, dtype=points.dtype if points.dtype in (np.float32, np.float64) else np.float64
+    )
     idx = np.arange(len(p)) if ids is None else np.asarray(ids, dtype=np.intp)
     if len(idx) == 0:
         return np.empty((0, 3))
@@ -242,8 +252,14 @@ Visibility = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
 
 
 @numba.njit(cache=True, nogil=True)
-def _virtual(obs: NDArray[np.floating], seed: NDArray[np.intp], rest_height: float, levels: int, view: NDArray[np.float64],
-             hidden_max: float) -> NDArray[np.float64]:
+def _virtual(
+    obs: NDArray[np.floating],
+    seed: NDArray[np.intp],
+    rest_height: float,
+    levels: int,
+    view: NDArray[np.float64],
+    hidden_max: float,
+) -> NDArray[np.float64]:
     """Columns under the ``seed`` points (``levels`` per column, z = 0 included) when the object
     rests on the table, and one copy of the seeds and columns shifted along the unit ``view`` (zero:
     none) by the object's width across the view minus its depth along it (at most ``hidden_max``)."""
@@ -277,16 +293,29 @@ def _virtual(obs: NDArray[np.floating], seed: NDArray[np.intp], rest_height: flo
             m += 1
         for q in range(ns):
             i = seed[q]
-            out[m, 0], out[m, 1], out[m, 2] = np.float64(obs[i, 0]) + shift * vx, np.float64(obs[i, 1]) + shift * vy, obs[i, 2]
+            out[m, 0], out[m, 1], out[m, 2] = (
+                np.float64(obs[i, 0]) + shift * vx,
+                np.float64(obs[i, 1]) + shift * vy,
+                obs[i, 2],
+            )
             m += 1
     return out
 
 
-def virtual_points(obs: NDArray[np.floating], view_xy: NDArray[np.float64] | None, config: FitConfig,
-                   free: Visibility | None, rng: np.random.Generator) -> NDArray[np.float64]:
+def virtual_points(
+    obs: NDArray[np.floating],
+    view_xy: NDArray[np.float64] | None,
+    config: FitConfig,
+    free: Visibility | None,
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
     """Virtual points for the unseen bottom and back of an object, carved by ``free`` (see the
     module docstring); without ``free`` nothing is carved (more conservative)."""
-    seed = np.arange(len(obs)) if len(obs) <= config.virtual_samples else rng.integers(0, len(obs), config.virtual_samples)
+    seed = (
+        np.arange(len(obs))
+        if len(obs) <= config.virtual_samples
+        else rng.integers(0, len(obs), config.virtual_samples)
+    )
     view = np.zeros(2)
     if config.hidden_depth and view_xy is not None and np.linalg.norm(view_xy) > 1e-6:
         view = np.asarray(view_xy, dtype=np.float64) / np.linalg.norm(view_xy)
@@ -309,8 +338,17 @@ def _box(lo: NDArray[np.float64], hi: NDArray[np.float64], i: int, floor: float)
 
 
 @numba.njit(cache=True, nogil=True)
-def _best_cut(local: NDArray[np.float64], orders: NDArray[np.intp], min_count: int, floor: float, min_extent: float,
-              bins: int, split_ratio: float, gain3: float, ratio3: float) -> tuple[float, int, float, float, int]:
+def _best_cut(
+    local: NDArray[np.float64],
+    orders: NDArray[np.intp],
+    min_count: int,
+    floor: float,
+    min_extent: float,
+    bins: int,
+    split_ratio: float,
+    gain3: float,
+    ratio3: float,
+) -> tuple[float, int, float, float, int]:
     """Kernel of :func:`best_cut`: (volume, axis, first threshold, second threshold, thresholds).
     ``orders`` (3, n): the points' order along each axis (any order among equal coordinates gives
     the same result: a cut never separates equal coordinates)."""
@@ -348,7 +386,9 @@ def _best_cut(local: NDArray[np.float64], orders: NDArray[np.intp], min_count: i
             left[i] = _box(lo, hi, i, floor)
             if i < min_count - 1 or i >= n - min_count:
                 continue
-            if not (s[i, ax] < s[i + 1, ax] and s[i, ax] - a0 >= min_extent and a1 - s[i + 1, ax] >= min_extent):
+            if not (
+                s[i, ax] < s[i + 1, ax] and s[i, ax] - a0 >= min_extent and a1 - s[i + 1, ax] >= min_extent
+            ):
                 continue
             total = left[i] + _box(rlo, rhi, i + 1, floor)
             if total < best:
@@ -399,7 +439,11 @@ def _best_cut(local: NDArray[np.float64], orders: NDArray[np.intp], min_count: i
                 cj = edges[bj]
                 if ci < min_count or cj - ci < min_count or n - cj < min_count:
                     continue
-                if s[ci - 1, ax] - a0 < min_extent or s[cj - 1, ax] - s[ci, ax] < min_extent or a1 - s[cj, ax] < min_extent:
+                if (
+                    s[ci - 1, ax] - a0 < min_extent
+                    or s[cj - 1, ax] - s[ci, ax] < min_extent
+                    or a1 - s[cj, ax] < min_extent
+                ):
                     continue
                 total = left[ci - 1] + _box(mlo, mhi, 0, floor) + _box(rlo, rhi, cj, floor)
                 if total < b3:
@@ -413,8 +457,14 @@ def _best_cut(local: NDArray[np.float64], orders: NDArray[np.intp], min_count: i
     return best, best_ax, best_t, 0.0, 0 if best_ax < 0 else 1
 
 
-def best_cut(local: NDArray[np.float64], min_count: int, floor: float, min_extent: float = 0.0,
-             bins: int = 32, split_ratio: float = 0.7) -> tuple[float, int, tuple[float, ...]]:
+def best_cut(
+    local: NDArray[np.float64],
+    min_count: int,
+    floor: float,
+    min_extent: float = 0.0,
+    bins: int = 32,
+    split_ratio: float = 0.7,
+) -> tuple[float, int, tuple[float, ...]]:
     """The cut of a part (in its frame) along one axis into two or three pieces minimising the
     pieces' total box volume: (total volume, axis, thresholds). Two pieces: every split point of
     the sorted coordinates; three pieces, along z only (a lamp: base, pole, shade; no single cut
@@ -425,8 +475,17 @@ def best_cut(local: NDArray[np.float64], min_count: int, floor: float, min_exten
     points, where numpy's per-call overhead dominated)."""
     local = np.ascontiguousarray(local, dtype=np.float64)
     orders = np.argsort(local.T, axis=1)  # numpy's SIMD sort beats numba's several times
-    v, ax, t1, t2, k = _best_cut(local, orders, int(min_count), float(floor),
-                                 float(min_extent), int(bins), float(split_ratio), THREE_PIECE_GAIN, THREE_PIECE_RATIO)
+    v, ax, t1, t2, k = _best_cut(
+        local,
+        orders,
+        int(min_count),
+        float(floor),
+        float(min_extent),
+        int(bins),
+        float(split_ratio),
+        THREE_PIECE_GAIN,
+        THREE_PIECE_RATIO,
+    )
     return float(v), int(ax), (t1, t2)[:k]
 
 
@@ -439,12 +498,19 @@ class _Node:
     children: list[_Node] | None = None
 
 
-def _make_node(search: NDArray[np.float64], idx: NDArray[np.intp], min_count: int, config: FitConfig) -> _Node:
+def _make_node(
+    search: NDArray[np.float64], idx: NDArray[np.intp], min_count: int, config: FitConfig
+) -> _Node:
     pts = search[idx]
     yaw = min_area_angle(pts[:, :2])
     local, lo, hi = _yawed(pts, yaw)
     floor = 2.0 * config.min_semi_axis
-    return _Node(idx, yaw, _box_volume(lo, hi, floor), best_cut(local, min_count, floor, config.min_part_extent, split_ratio=config.split_ratio))
+    return _Node(
+        idx,
+        yaw,
+        _box_volume(lo, hi, floor),
+        best_cut(local, min_count, floor, config.min_part_extent, split_ratio=config.split_ratio),
+    )
 
 
 def _pieces(local_axis: NDArray[np.float64], thresholds: tuple[float, ...]) -> NDArray[np.intp]:
@@ -453,8 +519,9 @@ def _pieces(local_axis: NDArray[np.float64], thresholds: tuple[float, ...]) -> N
 
 
 @numba.njit(cache=True, nogil=True)
-def _partition(points: NDArray[np.float64], ids: NDArray[np.intp], yaw: float, ax: int,
-               thresholds: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+def _partition(
+    points: NDArray[np.float64], ids: NDArray[np.intp], yaw: float, ax: int, thresholds: NDArray[np.float64]
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """``ids`` reordered by piece (stable) and the pieces' slice bounds: the piece of a point is the
     number of thresholds below its coordinate along ``ax`` of the frame rotated by ``yaw`` (the
     same arithmetic as :func:`_local` and :func:`_pieces`)."""
@@ -485,7 +552,9 @@ def _partition(points: NDArray[np.float64], ids: NDArray[np.intp], yaw: float, a
     return out, bounds
 
 
-def _route(node: _Node, points: NDArray[np.float64], ids: NDArray[np.intp], out: list[tuple[_Node, NDArray[np.intp]]]) -> None:
+def _route(
+    node: _Node, points: NDArray[np.float64], ids: NDArray[np.intp], out: list[tuple[_Node, NDArray[np.intp]]]
+) -> None:
     """Every point down the cuts of the tree to its leaf: (leaf, ids in increasing order)."""
     if node.children is None:
         out.append((node, ids))
@@ -545,8 +614,12 @@ def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tu
     return Superellipsoid.trusted(centre, half * scale, shape.exponent, R), scale
 
 
-def fit_object(points: NDArray[np.floating], view_xy: NDArray[np.float64] | None = None, config: FitConfig | None = None,
-               free: Visibility | None = None) -> ObjectFit:
+def fit_object(
+    points: NDArray[np.floating],
+    view_xy: NDArray[np.float64] | None = None,
+    config: FitConfig | None = None,
+    free: Visibility | None = None,
+) -> ObjectFit:
     """Fit one object's observed points (k, 3), table frame, with up to ``max_parts`` superellipsoids.
 
     ``view_xy``: horizontal direction from the camera to the object (table frame), for the hidden
@@ -559,32 +632,45 @@ def fit_object(points: NDArray[np.floating], view_xy: NDArray[np.float64] | None
     if obs.dtype not in (np.float32, np.float64):
         obs = obs.astype(np.float64)
     if obs.ndim != 2 or obs.shape[1] != 3 or not np.isfinite(obs).all():  # the shapes are built unchecked
-        raise PerceptionError(f"fit_object: points must be a finite (k, 3) array, got shape {obs.shape}"
-                              + ("" if obs.ndim != 2 or obs.shape[1] != 3 else " with non-finite values"))
+        raise PerceptionError(
+            f"fit_object: points must be a finite (k, 3) array, got shape {obs.shape}"
+            + ("" if obs.ndim != 2 or obs.shape[1] != 3 else " with non-finite values")
+        )
     n_obs = len(obs)
     virt = virtual_points(obs, view_xy, config, free, rng)
     # the observed points keep their precision (float32 from the depth image: the kernels read them
     # exactly into float64); the virtual ones, helpers only, are rounded to it
     allp = np.concatenate([obs, virt.astype(obs.dtype)])
-    search = allp if len(allp) <= config.search_points else allp[rng.integers(0, len(allp), config.search_points)]
+    search = (
+        allp if len(allp) <= config.search_points else allp[rng.integers(0, len(allp), config.search_points)]
+    )
     search = search.astype(np.float64)
     min_count = max(8, int(config.min_part_fraction * len(search)))
     root = _make_node(search, np.arange(len(search)), min_count, config)
     leaves = [root]
     while len(leaves) < config.max_parts:
         # the leaf whose best cut saves the most volume, if it saves enough
-        gains = [(lf.box - lf.cut[0], k) for k, lf in enumerate(leaves) if lf.cut[0] < config.split_ratio * lf.box]
+        gains = [
+            (lf.box - lf.cut[0], k) for k, lf in enumerate(leaves) if lf.cut[0] < config.split_ratio * lf.box
+        ]
         if not gains:
             break
         _, k = max(gains)
         if len(leaves) + len(leaves[k].cut[2]) > config.max_parts:  # a three-piece cut would exceed the count
-            leaves[k].cut = best_cut(_local(search[leaves[k].idx], leaves[k].yaw), min_count, 2.0 * config.min_semi_axis,
-                                     config.min_part_extent, bins=0)
+            leaves[k].cut = best_cut(
+                _local(search[leaves[k].idx], leaves[k].yaw),
+                min_count,
+                2.0 * config.min_semi_axis,
+                config.min_part_extent,
+                bins=0,
+            )
             continue
         leaf = leaves.pop(k)
         _, ax, thr = leaf.cut
         piece = _pieces(_local(search[leaf.idx], leaf.yaw)[:, ax], thr)
-        leaf.children = [_make_node(search, leaf.idx[piece == j], min_count, config) for j in range(len(thr) + 1)]
+        leaf.children = [
+            _make_node(search, leaf.idx[piece == j], min_count, config) for j in range(len(thr) + 1)
+        ]
         leaves += leaf.children
     routed: list[tuple[_Node, NDArray[np.intp]]] = []
     _route(root, allp, np.arange(len(allp)), routed)
@@ -597,10 +683,16 @@ def fit_object(points: NDArray[np.floating], view_xy: NDArray[np.float64] | None
         verts = hull_vertices(allp, config.slab, ids=ids)
         shape, scale = fit_part(verts, node.yaw, config)
         probe = allp[own[:: max(1, len(own) // 256)]]
-        parts.append(FittedPart(shape, int(len(own)), int(len(verts)), scale, float(shape.level(probe).mean())))
+        parts.append(
+            FittedPart(shape, int(len(own)), int(len(verts)), scale, float(shape.level(probe).mean()))
+        )
         n_support += len(verts)
     parts.sort(key=lambda p: (p.shape.center[2], p.shape.center[0]))
     volume = float(sum(p.shape.volume() for p in parts))
-    return ObjectFit(parts, volume, root.box, (time.perf_counter() - t0) * 1000.0,
-                     {"virtual_points": len(virt), "hull_vertices": n_support, "parts": len(parts)})
-
+    return ObjectFit(
+        parts,
+        volume,
+        root.box,
+        (time.perf_counter() - t0) * 1000.0,
+        {"virtual_points": len(virt), "hull_vertices": n_support, "parts": len(parts)},
+    )

@@ -40,7 +40,15 @@ DEFAULT_RATE_HZ = 30.0  # stamps of frames without frames.json: index / 30 s
 MAX_IMAGE_PIXELS = 50_000_000  # refuse to decode anything larger (a corrupt or hostile header)
 
 # TUM RGB-D: the ROS default intrinsics of the Freiburg sequences and the depth factor
-TUM_DEFAULT = {"width": 640, "height": 480, "fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5, "depth_scale": 5000.0}
+TUM_DEFAULT = {
+    "width": 640,
+    "height": 480,
+    "fx": 525.0,
+    "fy": 525.0,
+    "cx": 319.5,
+    "cy": 239.5,
+    "depth_scale": 5000.0,
+}
 TUM_MAX_DT = 0.02  # s, colour/depth association tolerance (as the TUM tools)
 
 
@@ -60,7 +68,9 @@ class Intrinsics:
     def from_dict(cls, data: Any, source: str = CAMERA_FILE) -> Intrinsics:
         """Validate and build from the ``camera.json`` keys; errors name ``source`` and the key."""
         if not isinstance(data, dict):
-            raise DatasetError(f"{source}: expected a JSON object with width, height, fx, fy, cx, cy, depth_scale")
+            raise DatasetError(
+                f"{source}: expected a JSON object with width, height, fx, fy, cx, cy, depth_scale"
+            )
         values: dict[str, float] = {}
         for key in ("width", "height", "fx", "fy", "cx", "cy", "depth_scale"):
             if key not in data:
@@ -78,7 +88,15 @@ class Intrinsics:
         for key in ("fx", "fy", "depth_scale"):
             if values[key] <= 0:
                 raise DatasetError(f"{source}: key '{key}' must be > 0, got {data[key]!r}")
-        return cls(int(values["width"]), int(values["height"]), values["fx"], values["fy"], values["cx"], values["cy"], values["depth_scale"])
+        return cls(
+            int(values["width"]),
+            int(values["height"]),
+            values["fx"],
+            values["fy"],
+            values["cx"],
+            values["cy"],
+            values["depth_scale"],
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("width", "height", "fx", "fy", "cx", "cy", "depth_scale")}
@@ -121,7 +139,11 @@ def parse_pose(value: Any, where: str) -> NDArray[np.float64]:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise DatasetError(f"{where}: expected a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+    if (
+        not np.allclose(R.T @ R, np.eye(3), atol=1e-4)
+        or np.linalg.det(R) < 0
+        or not np.allclose(T[3], [0, 0, 0, 1])
+    ):
         raise DatasetError(f"{where}: not a rigid transform (rotation must be orthonormal, last row 0 0 0 1)")
     return T
 
@@ -170,19 +192,27 @@ def read_image(path: str | Path, kind: str, size: tuple[int, int] | None = None)
     if header is not None:
         w, h, bits, ctype = header
         if size is not None and (w, h) != tuple(size):
-            raise DatasetError(f"{path}: {kind} image is {w}x{h}, expected {size[0]}x{size[1]} (camera intrinsics)")
+            raise DatasetError(
+                f"{path}: {kind} image is {w}x{h}, expected {size[0]}x{size[1]} (camera intrinsics)"
+            )
         if w * h > MAX_IMAGE_PIXELS:
             raise DatasetError(f"{path}: {kind} image is {w}x{h}, larger than {MAX_IMAGE_PIXELS} pixels")
         if kind == "depth" and (bits != 16 or ctype != 0):
-            raise DatasetError(f"{path}: depth image must be 16-bit single-channel PNG (bit depth {bits}, colour type {ctype})")
+            raise DatasetError(
+                f"{path}: depth image must be 16-bit single-channel PNG (bit depth {bits}, colour type {ctype})"
+            )
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if img is None:
         raise DatasetError(f"{path}: {kind} image is truncated or not a decodable image")
     if size is not None and (img.shape[1], img.shape[0]) != tuple(size):
-        raise DatasetError(f"{path}: {kind} image is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]} (camera intrinsics)")
+        raise DatasetError(
+            f"{path}: {kind} image is {img.shape[1]}x{img.shape[0]}, expected {size[0]}x{size[1]} (camera intrinsics)"
+        )
     if kind == "depth":
         if img.ndim != 2 or img.dtype != np.uint16:
-            raise DatasetError(f"{path}: depth image must be 16-bit single-channel, got {img.dtype} with shape {img.shape}")
+            raise DatasetError(
+                f"{path}: depth image must be 16-bit single-channel, got {img.dtype} with shape {img.shape}"
+            )
         return img
     if img.dtype != np.uint8:
         raise DatasetError(f"{path}: colour image must be 8-bit, got {img.dtype}")
@@ -269,7 +299,9 @@ class FolderDataset(Dataset):
             data = _read_json(meta_path)
             entries = data.get("frames") if isinstance(data, dict) else None
             if not isinstance(entries, list):
-                raise DatasetError(f"{meta_path}: expected {{\"frames\": [{{\"name\": ..., \"stamp\": ...}}, ...]}}")
+                raise DatasetError(
+                    f'{meta_path}: expected {{"frames": [{{"name": ..., "stamp": ...}}, ...]}}'
+                )
             for k, entry in enumerate(entries):
                 if not isinstance(entry, dict) or "name" not in entry:
                     raise DatasetError(f"{meta_path}: frames[{k}] needs a 'name'")
@@ -282,12 +314,24 @@ class FolderDataset(Dataset):
         name = self.names[i]
         meta = self.meta.get(name, {})
         where = f"{self.root / FRAMES_FILE}: frame {name}"
-        pose = parse_pose(meta["T_base_camera"], f"{where} T_base_camera") if meta.get("T_base_camera") is not None else self.T_base_camera
+        pose = (
+            parse_pose(meta["T_base_camera"], f"{where} T_base_camera")
+            if meta.get("T_base_camera") is not None
+            else self.T_base_camera
+        )
         stamp = meta.get("stamp", i / DEFAULT_RATE_HZ)
         if isinstance(stamp, bool) or not isinstance(stamp, (int, float)) or not math.isfinite(stamp):
             raise DatasetError(f"{where}: 'stamp' must be a number of seconds, got {stamp!r}")
         color = self.root / "color" / f"{name}.png"
-        return make_frame(color, self.root / "depth" / f"{name}.png", self.intrinsics, T_base_camera=pose, stamp=float(stamp), index=i, name=name)
+        return make_frame(
+            color,
+            self.root / "depth" / f"{name}.png",
+            self.intrinsics,
+            T_base_camera=pose,
+            stamp=float(stamp),
+            index=i,
+            name=name,
+        )
 
 
 def _read_tum_list(path: Path) -> list[tuple[float, str]]:
@@ -334,7 +378,9 @@ class TumDataset(Dataset):
                     used.add(j)
                     self.pairs.append((t, rgb[j][1], dfile))
         if not self.pairs:
-            raise DatasetError(f"{self.root}: no colour/depth pairs within {TUM_MAX_DT * 1000:.0f} ms in rgb.txt and depth.txt")
+            raise DatasetError(
+                f"{self.root}: no colour/depth pairs within {TUM_MAX_DT * 1000:.0f} ms in rgb.txt and depth.txt"
+            )
         self.t0 = self.pairs[0][0]
 
     def __len__(self) -> int:
@@ -342,8 +388,15 @@ class TumDataset(Dataset):
 
     def read(self, i: int) -> RGBDFrame:
         t, cfile, dfile = self.pairs[i]
-        return make_frame(self.root / cfile, self.root / dfile, self.intrinsics, T_base_camera=self.T_base_camera,
-                          stamp=t - self.t0, index=i, name=Path(dfile).stem)
+        return make_frame(
+            self.root / cfile,
+            self.root / dfile,
+            self.intrinsics,
+            T_base_camera=self.T_base_camera,
+            stamp=t - self.t0,
+            index=i,
+            name=Path(dfile).stem,
+        )
 
 
 class PairDataset(Dataset):
@@ -363,10 +416,14 @@ class PairDataset(Dataset):
     def read(self, i: int) -> RGBDFrame:
         if i != 0:
             raise IndexError(i)
-        return make_frame(self.color, self.depth, self.intrinsics, T_base_camera=self.T_base_camera, name=self.depth.stem)
+        return make_frame(
+            self.color, self.depth, self.intrinsics, T_base_camera=self.T_base_camera, name=self.depth.stem
+        )
 
 
-def open_dataset(path: str | Path, *, depth: str | Path | None = None, camera: str | Path | None = None) -> Dataset:
+def open_dataset(
+    path: str | Path, *, depth: str | Path | None = None, camera: str | Path | None = None
+) -> Dataset:
     """The reader for ``path``: a folder-format directory (has ``camera.json`` and ``depth/``), a TUM
     directory (has ``rgb.txt`` and ``depth.txt``), or, with ``depth`` and ``camera`` given, a single
     pair whose colour image is ``path``."""
@@ -381,7 +438,9 @@ def open_dataset(path: str | Path, *, depth: str | Path | None = None, camera: s
         return TumDataset(p)
     if (p / CAMERA_FILE).exists() or (p / "depth").is_dir():
         return FolderDataset(p)
-    raise DatasetError(f"{p}: not a dataset (expected camera.json + color/ + depth/, or TUM rgb.txt + depth.txt)")
+    raise DatasetError(
+        f"{p}: not a dataset (expected camera.json + color/ + depth/, or TUM rgb.txt + depth.txt)"
+    )
 
 
 # -- writing --------------------------------------------------------------------------------------
@@ -396,7 +455,9 @@ def write_camera(root: str | Path, intr: Intrinsics, T_base_camera: ArrayLike | 
     return path
 
 
-def write_frame(root: str | Path, name: str, color: NDArray[np.uint8] | None, depth_m: ArrayLike, intr: Intrinsics) -> None:
+def write_frame(
+    root: str | Path, name: str, color: NDArray[np.uint8] | None, depth_m: ArrayLike, intr: Intrinsics
+) -> None:
     """Write ``color/NAME.png`` (RGB) and ``depth/NAME.png`` (metres -> uint16 units of 1/depth_scale;
     invalid = 0)."""
     import cv2
@@ -409,7 +470,9 @@ def write_frame(root: str | Path, name: str, color: NDArray[np.uint8] | None, de
         raise DatasetError(f"{root / 'depth' / name}.png: cannot write")
     if color is not None:
         (root / "color").mkdir(parents=True, exist_ok=True)
-        if not cv2.imwrite(str(root / "color" / f"{name}.png"), cv2.cvtColor(np.asarray(color, np.uint8), cv2.COLOR_RGB2BGR)):
+        if not cv2.imwrite(
+            str(root / "color" / f"{name}.png"), cv2.cvtColor(np.asarray(color, np.uint8), cv2.COLOR_RGB2BGR)
+        ):
             raise DatasetError(f"{root / 'color' / name}.png: cannot write")
 
 
@@ -419,7 +482,9 @@ def write_frames_meta(root: str | Path, entries: Sequence[dict[str, Any]]) -> Pa
     return path
 
 
-def import_dataset(src: str | Path, dst: str | Path, *, attribution: Sequence[str] = ("README.md", "LICENSE")) -> int:
+def import_dataset(
+    src: str | Path, dst: str | Path, *, attribution: Sequence[str] = ("README.md", "LICENSE")
+) -> int:
     """Convert any readable dataset at ``src`` into the folder format at ``dst`` (frames renumbered
     ``000000``..., depth re-encoded losslessly) and copy its attribution files. Bad frames are
     reported and skipped. Returns the number of frames written."""

@@ -76,7 +76,9 @@ def oriented_box(xy: NDArray[np.floating], angle: float) -> tuple[NDArray[np.flo
 
 
 @numba.njit(cache=True, nogil=True)
-def monotone_chain(px: NDArray[np.float64], py: NDArray[np.float64], m: int, hx: NDArray[np.float64], hy: NDArray[np.float64]) -> int:
+def monotone_chain(
+    px: NDArray[np.float64], py: NDArray[np.float64], m: int, hx: NDArray[np.float64], hy: NDArray[np.float64]
+) -> int:
     """Andrew's monotone chain over the first ``m`` points, sorted by (x, y): writes the convex hull
     counter-clockwise (y up) to ``hx``, ``hy`` (room for 2 m + 1) and returns its vertex count;
     collinear points are dropped."""
@@ -86,13 +88,21 @@ def monotone_chain(px: NDArray[np.float64], py: NDArray[np.float64], m: int, hx:
         return m
     k = 0
     for i in range(m):  # lower hull, left to right
-        while k >= 2 and (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2]) - (hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2]) <= 0:
+        while (
+            k >= 2
+            and (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2]) - (hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2])
+            <= 0
+        ):
             k -= 1
         hx[k], hy[k] = px[i], py[i]
         k += 1
     lower = k + 1
     for i in range(m - 2, -1, -1):  # upper hull, right to left
-        while k >= lower and (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2]) - (hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2]) <= 0:
+        while (
+            k >= lower
+            and (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2]) - (hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2])
+            <= 0
+        ):
             k -= 1
         hx[k], hy[k] = px[i], py[i]
         k += 1
@@ -100,7 +110,9 @@ def monotone_chain(px: NDArray[np.float64], py: NDArray[np.float64], m: int, hx:
 
 
 @numba.njit(cache=True, nogil=True)
-def _lex_sorted(x: NDArray[np.float64], y: NDArray[np.float64], order: NDArray[np.intp]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _lex_sorted(
+    x: NDArray[np.float64], y: NDArray[np.float64], order: NDArray[np.intp]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The points in (x, y) order, from ``order`` sorting by x only (each run of equal x is then
     sorted by y: insertion, the runs are short)."""
     n = len(order)
@@ -145,14 +157,20 @@ def _in_convex_hull(hull: NDArray[np.float64], xy: NDArray[np.floating], margin:
         if length <= 1e-12:
             continue
         for i in range(len(xy)):
-            if out[i] and ex * (xy[i, 1] - ay) - ey * (xy[i, 0] - ax) < -margin * length:  # > 0 on the inner (left) side
+            if (
+                out[i] and ex * (xy[i, 1] - ay) - ey * (xy[i, 0] - ax) < -margin * length
+            ):  # > 0 on the inner (left) side
                 out[i] = False
     return out
 
 
-def in_convex_hull(hull: NDArray[np.float64], xy: NDArray[np.floating], margin: float = 0.0) -> NDArray[np.bool_]:
+def in_convex_hull(
+    hull: NDArray[np.float64], xy: NDArray[np.floating], margin: float = 0.0
+) -> NDArray[np.bool_]:
     """Which points (k, 2) lie inside the CCW convex polygon ``hull`` grown by ``margin`` metres
     (each edge moved outwards; corners become sharp, i.e. slightly more generous)."""
     if len(hull) < 3:
         return np.zeros(len(xy), dtype=bool)
-    return _in_convex_hull(np.ascontiguousarray(hull, dtype=np.float64), np.ascontiguousarray(xy), float(margin))
+    return _in_convex_hull(
+        np.ascontiguousarray(hull, dtype=np.float64), np.ascontiguousarray(xy), float(margin)
+    )

@@ -23,8 +23,13 @@ def draw_overlay(frame: RGBDFrame, result: object, alpha: float = 0.35) -> NDArr
     import cv2
 
     h, w = frame.depth.shape
-    base = frame.color.copy() if frame.color is not None else cv2.applyColorMap(
-        np.clip(np.nan_to_num(frame.depth) / 3.0 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_BONE)
+    base = (
+        frame.color.copy()
+        if frame.color is not None
+        else cv2.applyColorMap(
+            np.clip(np.nan_to_num(frame.depth) / 3.0 * 255, 0, 255).astype(np.uint8), cv2.COLORMAP_BONE
+        )
+    )
     intr = frame.intrinsics
     T_cb = invert(result.T_base_camera)  # type: ignore[attr-defined]
     fill = base.copy()

@@ -55,7 +55,7 @@ class PerceptionConfig:
 
 
 @dataclass
-class Obstacle:
+class PerceivedObstacle:
     """One superellipsoid obstacle in the robot base frame."""
 
     id: str
@@ -94,8 +94,8 @@ class PerceptionResult:
     stamp: float
     T_base_camera: NDArray[np.float64]  # the pose used: given, or estimated from the table
     pose_source: str  # "given" or "table" (base frame placed on the table, z up, under the optical axis)
-    table: Obstacle
-    objects: list[Obstacle]
+    table: PerceivedObstacle
+    objects: list[PerceivedObstacle]
     plane: Plane  # table plane in the camera frame
     stride: int
     timings: dict[str, float]  # milliseconds per stage and "total"
@@ -105,13 +105,15 @@ class PerceptionResult:
     _z: NDArray[np.float32] | None = None  # (h, w) grid depth, metres (may share the frame's depth array)
     _valid: NDArray[np.bool_] | None = None
     _intrinsics: Intrinsics | None = None
-    _object_pixels: dict[int, NDArray[np.intp]] = field(default_factory=dict)  # object id -> flat grid indices
+    _object_pixels: dict[int, NDArray[np.intp]] = field(
+        default_factory=dict
+    )  # object id -> flat grid indices
     _object_points: dict[int, NDArray[np.float32]] = field(default_factory=dict)  # table frame
     _object_centres: dict[int, NDArray[np.float64]] = field(default_factory=dict)  # centroids, base frame
     _T_base_table: NDArray[np.float64] | None = None
 
     @property
-    def obstacles(self) -> list[Obstacle]:
+    def obstacles(self) -> list[PerceivedObstacle]:
         """The table first, then every object part."""
         return [self.table, *self.objects]
 
@@ -143,7 +145,9 @@ class PerceptionResult:
         assert self._z is not None and self._valid is not None and self._intrinsics is not None
         out = np.full(self._valid.shape, -1, dtype=np.int32)
         fu, fv = rays(self._intrinsics, self.stride)
-        band = self._valid & (np.abs(self.plane.height_grid(self._z, fu, fv)) < np.float32(self.stats["table_band"]))
+        band = self._valid & (
+            np.abs(self.plane.height_grid(self._z, fu, fv)) < np.float32(self.stats["table_band"])
+        )
         out[band] = 0
         flat = out.reshape(-1)
         for oid, pix in self._object_pixels.items():
@@ -154,7 +158,9 @@ class PerceptionResult:
         """Valid points (k, 3) in the base frame and their labels (see :meth:`point_labels`)."""
         assert self._z is not None and self._valid is not None and self._intrinsics is not None
         labels = self.point_labels()[self._valid]
-        pts = flat_points(self._z, np.flatnonzero(self._valid), self._intrinsics, self.stride, self.T_base_camera)
+        pts = flat_points(
+            self._z, np.flatnonzero(self._valid), self._intrinsics, self.stride, self.T_base_camera
+        )
         return pts, labels
 
     def relabel(self, mapping: dict[int, int]) -> None:
@@ -187,24 +193,37 @@ def _check_frame(frame: RGBDFrame) -> NDArray[np.float64] | None:
         raise FrameError(f"{where}: depth must be a 2-D array, got {getattr(d, 'shape', type(d))}")
     intr = frame.intrinsics
     if d.shape != (intr.height, intr.width):
-        raise FrameError(f"{where}: depth is {d.shape[1]}x{d.shape[0]} but the intrinsics say {intr.width}x{intr.height}")
+        raise FrameError(
+            f"{where}: depth is {d.shape[1]}x{d.shape[0]} but the intrinsics say {intr.width}x{intr.height}"
+        )
     if frame.color is not None and frame.color.shape[:2] != d.shape:
-        raise FrameError(f"{where}: colour is {frame.color.shape[1]}x{frame.color.shape[0]}, depth {d.shape[1]}x{d.shape[0]}")
+        raise FrameError(
+            f"{where}: colour is {frame.color.shape[1]}x{frame.color.shape[0]}, depth {d.shape[1]}x{d.shape[0]}"
+        )
     if frame.T_base_camera is None:
         return None
     T = np.array(frame.T_base_camera, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise FrameError(f"{where}: T_base_camera must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+    if (
+        not np.allclose(R.T @ R, np.eye(3), atol=1e-4)
+        or np.linalg.det(R) < 0
+        or not np.allclose(T[3], [0, 0, 0, 1])
+    ):
         raise FrameError(f"{where}: T_base_camera is not a rigid transform")
     u, _, vt = np.linalg.svd(R)
     T[:3, :3] = u @ vt  # the obstacles' rotations are products of this: keep them orthonormal
     return T
 
 
-def _free_space(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, stride: int,
-                T_camera_table: NDArray[np.float64]) -> Any:
+def _free_space(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    intr: Intrinsics,
+    stride: int,
+    T_camera_table: NDArray[np.float64],
+) -> Any:
     """Visibility test for the fitter: table-frame points the camera saw through or saw (the
     depth read at their pixel is beyond them, or on them within 5 mm + 1 %: a virtual point on the
     visible table under a lamp's shade is not inside anything); points out of view or without a
@@ -216,7 +235,9 @@ def _free_space(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsi
     return free
 
 
-def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, prior: Plane | None = None) -> PerceptionResult:
+def perceive_frame(
+    frame: RGBDFrame, config: PerceptionConfig | None = None, *, prior: Plane | None = None
+) -> PerceptionResult:
     """Perceive one frame: table slab and object obstacles in the base frame. Object ids are
     1, 2, ... in detection order (use :class:`Perceiver` for ids stable across frames).
 
@@ -230,7 +251,9 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
     stride = max(1, int(config.stride))
     if h_full * w_full / stride**2 > config.max_pixels:
         stride = math.ceil(math.sqrt(h_full * w_full / config.max_pixels))
-        warnings.append(f"{where}: {w_full}x{h_full} is larger than expected; processed every {stride}th pixel")
+        warnings.append(
+            f"{where}: {w_full}x{h_full} is larger than expected; processed every {stride}th pixel"
+        )
     area = stride * stride  # full-resolution pixels per grid pixel
     intr = frame.intrinsics
 
@@ -240,8 +263,10 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
     valid = valid_mask(z, config.min_depth, config.max_depth)
     n_valid = int(np.count_nonzero(valid))
     if n_valid * area < config.min_valid:
-        raise FrameError(f"{where}: no usable depth ({n_valid * area} readings in {config.min_depth:g}-{config.max_depth:g} m; "
-                         "all-zero, NaN or out of range)")
+        raise FrameError(
+            f"{where}: no usable depth ({n_valid * area} readings in {config.min_depth:g}-{config.max_depth:g} m; "
+            "all-zero, NaN or out of range)"
+        )
     t_cloud = time.perf_counter() - t
 
     # -- table
@@ -249,8 +274,12 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
     given = T_given is not None
     tcfg = config.table
     if stride > 1:  # keep the table's sampling in full-resolution pixels
-        tcfg = replace(tcfg, sample_stride=max(1, tcfg.sample_stride // stride), refine_stride=max(1, tcfg.refine_stride // stride),
-                       region_stride=max(1, tcfg.region_stride // stride))
+        tcfg = replace(
+            tcfg,
+            sample_stride=max(1, tcfg.sample_stride // stride),
+            refine_stride=max(1, tcfg.refine_stride // stride),
+            region_stride=max(1, tcfg.region_stride // stride),
+        )
     try:
         table = find_table(z, valid, intr, stride, T_given, tcfg, prior)
     except FrameError as exc:
@@ -277,7 +306,9 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
     pts_all = flat_points(z, segs.order, intr, stride, T_table_camera)  # grouped by component, table frame
     cam_in_table = T_table_camera[:3, 3]
     min_pixels = max(3, int(scfg.min_pixels / area))
-    kept: list[tuple[NDArray[np.intp], NDArray[np.float32], NDArray[np.float64]]] = []  # (grid pixels, table-frame points, centroid)
+    kept: list[
+        tuple[NDArray[np.intp], NDArray[np.float32], NDArray[np.float64]]
+    ] = []  # (grid pixels, table-frame points, centroid)
     n_noise = n_unsupported = 0
     for label in range(1, len(segs.counts)):
         count = int(segs.counts[label])
@@ -304,7 +335,7 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
 
     # -- fit
     t = time.perf_counter()
-    objects: list[Obstacle] = []
+    objects: list[PerceivedObstacle] = []
     obj_pix: dict[int, NDArray[np.intp]] = {}
     obj_pts: dict[int, NDArray[np.float32]] = {}
     obj_mid: dict[int, NDArray[np.float64]] = {}
@@ -317,15 +348,27 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
         obj_pts[k] = pts
         obj_mid[k] = transform(T_base_table, mid)
         for p, part in enumerate(fit.parts):
-            stats = {"scale": part.scale, "mean_level": part.mean_level, "volume": part.shape.volume(),
-                     "support": part.support, "margin": config.fit.margin}
+            stats = {
+                "scale": part.scale,
+                "mean_level": part.mean_level,
+                "volume": part.shape.volume(),
+                "support": part.support,
+                "margin": config.fit.margin,
+            }
             shape = to_frame(part.shape, T_base_table, validate=False)  # rigid by construction
-            objects.append(Obstacle(obstacle_id(k, p), "object", shape, k, p, part.points, stats))
+            objects.append(PerceivedObstacle(obstacle_id(k, p), "object", shape, k, p, part.points, stats))
     t_fit = time.perf_counter() - t
 
     slab = to_frame(table.slab, T_base_table, validate=False)
-    table_obs = Obstacle("table", "table", slab, None, 0, table.n_points * area,
-                         {"volume": slab.volume(), "planes_found": table.candidates})
+    table_obs = PerceivedObstacle(
+        "table",
+        "table",
+        slab,
+        None,
+        0,
+        table.n_points * area,
+        {"volume": slab.volume(), "planes_found": table.candidates},
+    )
     n_obj_pts = sum(len(p) for p in obj_pts.values())
     stats: dict[str, Any] = {
         "stride": stride,
@@ -345,11 +388,34 @@ def perceive_frame(frame: RGBDFrame, config: PerceptionConfig | None = None, *, 
         "fit_ms_mean": float(np.mean(fit_ms)) if fit_ms else 0.0,
         "table_height": table.plane.offset,
     }
-    timings = {"cloud": t_cloud * 1e3, "table": t_table * 1e3, "segment": t_segment * 1e3, "fit": t_fit * 1e3,
-               "total": (time.perf_counter() - t_start) * 1e3}
-    return PerceptionResult(frame.index, frame.name, float(frame.stamp), T_base_camera, "given" if given else "table",
-                            table_obs, objects, table.plane, stride, timings, stats, warnings,
-                            z, valid, intr, obj_pix, obj_pts, obj_mid, T_base_table)
+    timings = {
+        "cloud": t_cloud * 1e3,
+        "table": t_table * 1e3,
+        "segment": t_segment * 1e3,
+        "fit": t_fit * 1e3,
+        "total": (time.perf_counter() - t_start) * 1e3,
+    }
+    return PerceptionResult(
+        frame.index,
+        frame.name,
+        float(frame.stamp),
+        T_base_camera,
+        "given" if given else "table",
+        table_obs,
+        objects,
+        table.plane,
+        stride,
+        timings,
+        stats,
+        warnings,
+        z,
+        valid,
+        intr,
+        obj_pix,
+        obj_pts,
+        obj_mid,
+        T_base_table,
+    )
 
 
 def containment(result: PerceptionResult, margin: float = 0.0) -> float:

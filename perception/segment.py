@@ -37,9 +37,19 @@ class SegmentConfig:
 
 
 @numba.njit(cache=True, nogil=True)
-def _object_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], fu: NDArray[np.float32], fv: NDArray[np.float32],
-                 normal: NDArray[np.float32], offset: np.float32, min_height: np.float32, max_height: np.float32,
-                 foot_u: np.float32, foot_v: np.float32, max_tan: np.float32) -> tuple[NDArray[np.bool_], int]:
+def _object_mask(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    normal: NDArray[np.float32],
+    offset: np.float32,
+    min_height: np.float32,
+    max_height: np.float32,
+    foot_u: np.float32,
+    foot_v: np.float32,
+    max_tan: np.float32,
+) -> tuple[NDArray[np.bool_], int]:
     h, w = z.shape
     mask = np.zeros((h, w), dtype=np.bool_)
     grazing = 0
@@ -53,18 +63,35 @@ def _object_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], fu: NDArray[n
             if not (hh > min_height and hh < max_height):
                 continue
             if max_tan > 0:
-                if 0 < j < w - 1 and valid[i, j - 1] and valid[i, j + 1] and abs(z[i, j + 1] - z[i, j - 1]) > max_tan * (zc * foot_u):
+                if (
+                    0 < j < w - 1
+                    and valid[i, j - 1]
+                    and valid[i, j + 1]
+                    and abs(z[i, j + 1] - z[i, j - 1]) > max_tan * (zc * foot_u)
+                ):
                     grazing += 1
                     continue
-                if 0 < i < h - 1 and valid[i - 1, j] and valid[i + 1, j] and abs(z[i + 1, j] - z[i - 1, j]) > max_tan * (zc * foot_v):
+                if (
+                    0 < i < h - 1
+                    and valid[i - 1, j]
+                    and valid[i + 1, j]
+                    and abs(z[i + 1, j] - z[i - 1, j]) > max_tan * (zc * foot_v)
+                ):
                     grazing += 1
                     continue
             mask[i, j] = True
     return mask, grazing
 
 
-def object_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, stride: int, normal: NDArray[np.floating],
-                offset: float, config: SegmentConfig) -> tuple[NDArray[np.bool_], int]:
+def object_mask(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    intr: Intrinsics,
+    stride: int,
+    normal: NDArray[np.floating],
+    offset: float,
+    config: SegmentConfig,
+) -> tuple[NDArray[np.bool_], int]:
     """The above-table mask (h, w) of the grid depth ``z``: valid pixels whose point is between
     ``min_height`` and ``max_height`` above the plane ``normal . p + offset`` (camera frame), minus
     the pixels seen nearly edge-on; and how many of those were dropped. One pass, no point grid.
@@ -76,8 +103,19 @@ def object_mask(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsi
     are looked for only among the pixels in the height band, a fraction of the image."""
     fu, fv = rays(intr, stride)
     f32 = np.float32
-    return _object_mask(z, valid, fu, fv, np.asarray(normal, dtype=f32), f32(offset), f32(config.min_height), f32(config.max_height),
-                        f32(2.0 * stride / intr.fx), f32(2.0 * stride / intr.fy), f32(max(config.max_grazing_tan, 0.0)))
+    return _object_mask(
+        z,
+        valid,
+        fu,
+        fv,
+        np.asarray(normal, dtype=f32),
+        f32(offset),
+        f32(config.min_height),
+        f32(config.max_height),
+        f32(2.0 * stride / intr.fx),
+        f32(2.0 * stride / intr.fy),
+        f32(max(config.max_grazing_tan, 0.0)),
+    )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -100,8 +138,9 @@ def _join(parent: NDArray[np.int32], a: int, b: int) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _label(mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float
-           ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
+def _label(
+    mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float
+) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
     """Labels (h, w), per-label counts (k + 1,), flat indices grouped by label and their slice
     bounds (k + 2,) (see :class:`Segments`): one raster pass with provisional labels and their
     equivalences (each pixel looks at its W, NW, N and NE neighbours, already labelled; the
@@ -175,19 +214,13 @@ def _label(mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float,
     return labels.reshape((h, w)), counts, order, starts
 
 
-def label_grid(mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float) -> tuple[NDArray[np.int32], int]:
+def label_grid(
+    mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float
+) -> tuple[NDArray[np.int32], int]:
     """Labels (h, w) int32: 0 outside ``mask``, 1..k per depth-connected component (in raster order
     of their first pixel), and k."""
     labels, counts, _, _ = _label(mask, depth, float(jump_abs), float(jump_rel))
     return labels, len(counts) - 1
-
-
-def warm_up() -> None:
-    """Compile (or load from the cache) perception's numba kernels, so the first frame is not slow:
-    :func:`perception.perceive.warm_up` (kept here for the callers that import it from here)."""
-    from perception.perceive import warm_up as warm_up_all
-
-    warm_up_all()
 
 
 @dataclass
@@ -197,7 +230,9 @@ class Segments:
 
     labels: NDArray[np.int32]
     counts: NDArray[np.int64]  # (k + 1,), counts[0] unused
-    order: NDArray[np.intp]  # flat grid indices sorted by label (label 0 excluded), raster order within a label
+    order: NDArray[
+        np.intp
+    ]  # flat grid indices sorted by label (label 0 excluded), raster order within a label
     starts: NDArray[np.intp]  # (k + 2,) slice bounds into order per label
 
     def pixels(self, label: int) -> NDArray[np.intp]:
@@ -211,7 +246,9 @@ def segment(mask: NDArray[np.bool_], depth: NDArray[np.float32], config: Segment
 
 
 @numba.njit(cache=True, nogil=True)
-def _cells(xy: NDArray[np.floating], cell: np.float32, max_cells: int) -> tuple[NDArray[np.int64], NDArray[np.uint8]]:
+def _cells(
+    xy: NDArray[np.floating], cell: np.float32, max_cells: int
+) -> tuple[NDArray[np.int64], NDArray[np.uint8]]:
     """Flat index of each point's ``cell``-sized table cell and the occupancy grid (empty when it
     would have more than ``max_cells`` cells)."""
     n = xy.shape[0]

@@ -103,8 +103,12 @@ def paper_scene() -> Scene:
         SceneObject("box", [_box([0.16, 0.06, 0.24], [0, 0, 0])], _pose([0.33, 0.55, 0], 30), (200, 40, 40)),
         SceneObject("can", [_cyl(0.04, 0.12, 0.0)], _pose([0.62, 0.45, 0]), (60, 90, 200)),
         SceneObject("ball", [ball], _pose([0.22, -0.12, 0]), (60, 180, 80)),
-        SceneObject("l_block", [_box([0.20, 0.06, 0.08], [0, 0, 0]), _box([0.06, 0.12, 0.08], [0.07, 0.09, 0])],
-                    _pose([0.64, -0.2, 0], -20), (150, 80, 170)),
+        SceneObject(
+            "l_block",
+            [_box([0.20, 0.06, 0.08], [0, 0, 0]), _box([0.06, 0.12, 0.08], [0.07, 0.09, 0])],
+            _pose([0.64, -0.2, 0], -20),
+            (150, 80, 170),
+        ),
     ]
     return Scene(objects, name="paper")
 
@@ -112,10 +116,18 @@ def paper_scene() -> Scene:
 def touching_scene() -> Scene:
     """Two boxes of different heights touching side by side, and a can touching a box."""
     objects = [
-        SceneObject("pair", [_box([0.12, 0.10, 0.20], [-0.06, 0, 0]), _box([0.12, 0.10, 0.06], [0.06, 0, 0])],
-                    _pose([0.45, 0.25, 0], 10), (200, 120, 40)),
-        SceneObject("can_box", [_cyl(0.035, 0.15, 0.0), _box([0.10, 0.08, 0.05], [0.085, 0, 0])],
-                    _pose([0.45, -0.15, 0], -30), (40, 160, 160)),
+        SceneObject(
+            "pair",
+            [_box([0.12, 0.10, 0.20], [-0.06, 0, 0]), _box([0.12, 0.10, 0.06], [0.06, 0, 0])],
+            _pose([0.45, 0.25, 0], 10),
+            (200, 120, 40),
+        ),
+        SceneObject(
+            "can_box",
+            [_cyl(0.035, 0.15, 0.0), _box([0.10, 0.08, 0.05], [0.085, 0, 0])],
+            _pose([0.45, -0.15, 0], -30),
+            (40, 160, 160),
+        ),
     ]
     return Scene(objects, name="touching")
 
@@ -133,7 +145,9 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0, 0, 1)) -> NDA
     return T
 
 
-def default_camera(scene: Scene, distance: float = 0.95, tilt_deg: float = 50.0, azimuth_deg: float = 0.0) -> NDArray[np.float64]:
+def default_camera(
+    scene: Scene, distance: float = 0.95, tilt_deg: float = 50.0, azimuth_deg: float = 0.0
+) -> NDArray[np.float64]:
     """A camera across the table from the robot, looking down at ``tilt_deg`` from the vertical."""
     target = np.array([scene.table_center[0], scene.table_center[1], 0.0])
     t, a = math.radians(tilt_deg), math.radians(azimuth_deg)
@@ -168,7 +182,9 @@ def _scene_meshes(scene: Scene) -> list[tuple[Any, int, tuple[int, int, int]]]:
     meshes = []
     cx, cy = scene.table_center
     sx, sy = scene.table_size
-    meshes.append((_box([sx, sy, scene.table_thickness], [cx, cy, -scene.table_thickness]), 1, (170, 120, 70)))
+    meshes.append(
+        (_box([sx, sy, scene.table_thickness], [cx, cy, -scene.table_thickness]), 1, (170, 120, 70))
+    )
     if scene.floor_z is not None:
         meshes.append((_box([8.0, 8.0, 0.01], [cx, cy, scene.floor_z - 0.01]), 0, (90, 90, 100)))
     for k, obj in enumerate(scene.objects):
@@ -178,8 +194,13 @@ def _scene_meshes(scene: Scene) -> list[tuple[Any, int, tuple[int, int, int]]]:
     return meshes
 
 
-def render(scene: Scene, intr: Intrinsics, T_base_camera: ArrayLike, rng: np.random.Generator | None = None,
-           noise: NoiseModel | None = NoiseModel()) -> Rendered:
+def render(
+    scene: Scene,
+    intr: Intrinsics,
+    T_base_camera: ArrayLike,
+    rng: np.random.Generator | None = None,
+    noise: NoiseModel | None = NoiseModel(),
+) -> Rendered:
     """Ray cast the scene from ``T_base_camera``; ``noise=None`` gives exact depth."""
     import open3d as o3d
 
@@ -188,7 +209,10 @@ def render(scene: Scene, intr: Intrinsics, T_base_camera: ArrayLike, rng: np.ran
     rc = o3d.t.geometry.RaycastingScene()
     info = []
     for mesh, inst, color in _scene_meshes(scene):
-        rc.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+        rc.add_triangles(
+            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+        )
         info.append((inst, color))
     # Open3D puts pixel centres at u + 0.5; shift the principal point so they match ours
     K = np.array([[intr.fx, 0, intr.cx + 0.5], [0, intr.fy, intr.cy + 0.5], [0, 0, 1.0]])
@@ -225,10 +249,12 @@ def render(scene: Scene, intr: Intrinsics, T_base_camera: ArrayLike, rng: np.ran
             edge[tuple(sl_b)] |= jump
         # flying pixels: an edge pixel reads a blend of itself and its far neighbour
         fly = edge & (rng.random(z.shape) < noise.flying)
-        far = np.maximum(np.maximum(np.roll(z, 1, 0), np.roll(z, -1, 0)), np.maximum(np.roll(z, 1, 1), np.roll(z, -1, 1)))
+        far = np.maximum(
+            np.maximum(np.roll(z, 1, 0), np.roll(z, -1, 0)), np.maximum(np.roll(z, 1, 1), np.roll(z, -1, 1))
+        )
         w = rng.random(z.shape)
         z_noisy = np.where(fly, w * z + (1 - w) * far, z_noisy)
-        drop = (rng.random(z.shape) < noise.random_drop)
+        drop = rng.random(z.shape) < noise.random_drop
         drop |= (cosi < noise.grazing_cos) & (rng.random(z.shape) < noise.grazing_drop)
         drop |= edge & ~fly & (rng.random(z.shape) < noise.edge_drop)
         z_noisy[drop | miss] = 0.0
@@ -236,9 +262,17 @@ def render(scene: Scene, intr: Intrinsics, T_base_camera: ArrayLike, rng: np.ran
     return Rendered(np.clip(color, 0, 255).astype(np.uint8), depth, instances)
 
 
-def write_dataset(root: str | Path, scene: Scene, frames: int = 3, *, intr: Intrinsics = REALSENSE_640,
-                  T_base_camera: ArrayLike | None = None, pose_given: bool = True, seed: int = 0,
-                  noise: NoiseModel | None = NoiseModel()) -> Path:
+def write_dataset(
+    root: str | Path,
+    scene: Scene,
+    frames: int = 3,
+    *,
+    intr: Intrinsics = REALSENSE_640,
+    T_base_camera: ArrayLike | None = None,
+    pose_given: bool = True,
+    seed: int = 0,
+    noise: NoiseModel | None = NoiseModel(),
+) -> Path:
     """Render ``frames`` noisy frames of a static scene into the folder format with ground truth.
 
     ``pose_given=False`` leaves ``T_base_camera`` out of ``camera.json`` (perception must then find
@@ -269,9 +303,16 @@ def write_dataset(root: str | Path, scene: Scene, frames: int = 3, *, intr: Intr
     for k, obj in enumerate(scene.objects):
         mesh_path = f"meshes/{obj.name}.ply"
         obj.mesh().export(root / mesh_path)
-        gt["objects"].append({"name": obj.name, "instance": 2 + k, "mesh": mesh_path,
-                              "T_base_object": obj.T_base_object.round(9).tolist(), "volume": obj.volume(),
-                              "parts": len(obj.parts)})
+        gt["objects"].append(
+            {
+                "name": obj.name,
+                "instance": 2 + k,
+                "mesh": mesh_path,
+                "T_base_object": obj.T_base_object.round(9).tolist(),
+                "volume": obj.volume(),
+                "parts": len(obj.parts),
+            }
+        )
     (root / "ground_truth.json").write_text(json.dumps(gt, indent=1) + "\n")
     return root
 
@@ -302,8 +343,13 @@ def load_ground_truth(root: str | Path) -> GroundTruth:
     return GroundTruth(objects, np.asarray(data["T_base_camera"], float), root, data)
 
 
-def evaluate(result: Any, gt: GroundTruth, instances: NDArray[np.uint8] | None = None, samples: int = 3000,
-             seed: int = 0) -> dict[str, Any]:
+def evaluate(
+    result: Any,
+    gt: GroundTruth,
+    instances: NDArray[np.uint8] | None = None,
+    samples: int = 3000,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Score a :class:`perception.perceive.PerceptionResult` against the ground truth (base frame).
 
     If perception estimated the base frame from the table, fitted shapes are first mapped into the
@@ -322,8 +368,10 @@ def evaluate(result: Any, gt: GroundTruth, instances: NDArray[np.uint8] | None =
 
     fix = gt.T_base_camera @ invert(result.T_base_camera)
     R, t = fix[:3, :3], fix[:3, 3]
-    shapes = [Superellipsoid(R @ o.shape.center + t, o.shape.semi_axes, o.shape.exponent, R @ o.shape.rotation)
-              for o in result.objects]
+    shapes = [
+        Superellipsoid(R @ o.shape.center + t, o.shape.semi_axes, o.shape.exponent, R @ o.shape.rotation)
+        for o in result.objects
+    ]
     rng = np.random.default_rng(seed)
     labels = result.point_labels()
     inst = None
@@ -336,7 +384,11 @@ def evaluate(result: Any, gt: GroundTruth, instances: NDArray[np.uint8] | None =
         inside = np.zeros(len(pts), dtype=bool)
         for sh in shapes:
             inside |= sh.contains(pts)
-        row: dict[str, Any] = {"name": entry["name"], "surface_inside": float(inside.mean()), "true_volume": entry["volume"]}
+        row: dict[str, Any] = {
+            "name": entry["name"],
+            "surface_inside": float(inside.mean()),
+            "true_volume": entry["volume"],
+        }
         if inst is not None:
             mine = labels[inst == entry["instance"]]
             obj_ids = mine[mine > 0]

@@ -42,7 +42,9 @@ class Plane:
         n = self.normal.astype(points.dtype)
         return points @ n + points.dtype.type(self.offset)
 
-    def height_grid(self, z: NDArray[np.float32], fu: NDArray[np.float32], fv: NDArray[np.float32]) -> NDArray[np.float32]:
+    def height_grid(
+        self, z: NDArray[np.float32], fu: NDArray[np.float32], fv: NDArray[np.float32]
+    ) -> NDArray[np.float32]:
         """Heights (h, w) of the grid points ``z * (fu[col], fv[row], 1)`` (see :mod:`perception.cloud`),
         without building them: ``z * (n . ray) + offset``."""
         n = self.normal.astype(np.float32)
@@ -98,15 +100,25 @@ def expected_up(T_base_camera: NDArray[np.float64] | None, tilt_deg: float) -> N
 
 
 @numba.njit(cache=True, nogil=True)
-def _greedy_planes(points: NDArray[np.float32], normals: NDArray[np.float32], offsets: NDArray[np.float32], threshold: np.float32,
-                   max_planes: int, min_count: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _greedy_planes(
+    points: NDArray[np.float32],
+    normals: NDArray[np.float32],
+    offsets: NDArray[np.float32],
+    threshold: np.float32,
+    max_planes: int,
+    min_count: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Indices and inlier counts of up to ``max_planes`` hypotheses, greedily: the one with the most
     inliers, then the most among the points not yet claimed, ... while at least ``min_count``.
 
     numba rather than one BLAS product: OpenBLAS runs that product on every core, spinning, which
     doubles the CPU cost on a shared 2-core machine."""
     k, n = len(normals), len(points)
-    px, py, pz = points[:, 0].copy(), points[:, 1].copy(), points[:, 2].copy()  # contiguous: the loops vectorise
+    px, py, pz = (
+        points[:, 0].copy(),
+        points[:, 1].copy(),
+        points[:, 2].copy(),
+    )  # contiguous: the loops vectorise
     inl = np.zeros((k, n), dtype=np.uint8)
     counts = np.zeros(k, dtype=np.int64)
     for h in range(k):
@@ -175,14 +187,28 @@ def ransac_planes(
     normals, offsets = normals[keep], offsets[keep]
     if len(normals) == 0:
         return []
-    picks, counts = _greedy_planes(np.ascontiguousarray(points, dtype=np.float32), normals.astype(np.float32),
-                                   offsets.astype(np.float32), np.float32(threshold), int(max_planes), int(min_count))
+    picks, counts = _greedy_planes(
+        np.ascontiguousarray(points, dtype=np.float32),
+        normals.astype(np.float32),
+        offsets.astype(np.float32),
+        np.float32(threshold),
+        int(max_planes),
+        int(min_count),
+    )
     return [(Plane(normals[b].copy(), float(offsets[b])), int(c)) for b, c in zip(picks, counts)]
 
 
 @numba.njit(cache=True, nogil=True)
-def _band_moments(z: NDArray[np.float32], valid: NDArray[np.bool_], fu: NDArray[np.float32], fv: NDArray[np.float32], step: int,
-                  normal: NDArray[np.float64], offset: float, threshold: float) -> tuple[int, NDArray[np.float64], NDArray[np.float64]]:
+def _band_moments(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    step: int,
+    normal: NDArray[np.float64],
+    offset: float,
+    threshold: float,
+) -> tuple[int, NDArray[np.float64], NDArray[np.float64]]:
     """Count, sum (3,) and sum of outer products (3, 3) of the grid points (every ``step``-th row
     and column) within ``threshold`` of the plane, float64."""
     n0, n1, n2 = normal[0], normal[1], normal[2]
@@ -213,15 +239,25 @@ def _band_moments(z: NDArray[np.float32], valid: NDArray[np.bool_], fu: NDArray[
     return count, s, ss
 
 
-def refine_plane(z: NDArray[np.float32], valid: NDArray[np.bool_], intr: Intrinsics, stride: int, step: int,
-                 plane: Plane, threshold: float, iterations: int = 2) -> Plane:
+def refine_plane(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    intr: Intrinsics,
+    stride: int,
+    step: int,
+    plane: Plane,
+    threshold: float,
+    iterations: int = 2,
+) -> Plane:
     """Least-squares plane through the inliers (within ``threshold``) among the valid grid pixels
     on every ``step``-th row and column, keeping the orientation; one pass over the pixels per
     iteration (first and second moments, float64: the scatter of a metre-sized table is well
     conditioned)."""
     fu, fv = rays(intr, stride)
     for _ in range(iterations):
-        count, s, ss = _band_moments(z, valid, fu, fv, int(step), plane.normal, float(plane.offset), float(threshold))
+        count, s, ss = _band_moments(
+            z, valid, fu, fv, int(step), plane.normal, float(plane.offset), float(threshold)
+        )
         if count < 3:
             break
         centroid = s / count
@@ -264,7 +300,9 @@ def table_slab(hull_xy: NDArray[np.float64], config: TableConfig) -> Superellips
     centre, half = oriented_box(hull_xy, angle)
     s = (2.0 / (1.0 - (1.0 - config.slab_flatness / c) ** 4)) ** 0.25
     half = np.maximum(half, 0.05) * s
-    return Superellipsoid(np.array([centre[0], centre[1], -c]), np.array([half[0], half[1], c]), 2.0, rot_z(angle))
+    return Superellipsoid(
+        np.array([centre[0], centre[1], -c]), np.array([half[0], half[1], c]), 2.0, rot_z(angle)
+    )
 
 
 def find_table(
@@ -288,23 +326,36 @@ def find_table(
     tol = config.up_tolerance_given_deg if T_base_camera is not None else config.up_tolerance_deg
     rng = np.random.default_rng(config.seed)
     min_count = max(30, int(config.min_support * len(sample)))
-    planes = ransac_planes(sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, prior)
+    planes = ransac_planes(
+        sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, prior
+    )
     if not planes:
-        raise FrameError(f"no table in view: no plane within {tol:g} deg of the expected up direction has "
-                         f"{config.min_support:.0%} of the {len(sample)} sampled points")
+        raise FrameError(
+            f"no table in view: no plane within {tol:g} deg of the expected up direction has "
+            f"{config.min_support:.0%} of the {len(sample)} sampled points"
+        )
     # merge near-duplicates of one plane (the best-supported wins), then take the highest
     merged: list[tuple[Plane, int]] = []
     for plane, count in planes:
-        if not any(abs(plane.offset - q.offset) < config.merge_distance and plane.normal @ q.normal > 0.99 for q, _ in merged):
+        if not any(
+            abs(plane.offset - q.offset) < config.merge_distance and plane.normal @ q.normal > 0.99
+            for q, _ in merged
+        ):
             merged.append((plane, count))
     best_count = merged[0][1]
-    plane = min((pc for pc in merged if pc[1] >= config.relative_support * best_count), key=lambda pc: pc[0].offset)[0]
+    plane = min(
+        (pc for pc in merged if pc[1] >= config.relative_support * best_count), key=lambda pc: pc[0].offset
+    )[0]
     plane = refine_plane(z, valid, intr, stride, config.refine_stride, plane, config.inlier_threshold)
 
     g = config.region_stride
     fu, fv = rays(intr, stride)
-    inliers = valid[::g, ::g] & (np.abs(plane.height_grid(z[::g, ::g], fu[::g], fv[::g])) < np.float32(config.inlier_threshold))
-    n_lab, labels = cv2.connectedComponents(inliers.view(np.uint8), connectivity=8)  # (the stats variant is 4x slower)
+    inliers = valid[::g, ::g] & (
+        np.abs(plane.height_grid(z[::g, ::g], fu[::g], fv[::g])) < np.float32(config.inlier_threshold)
+    )
+    n_lab, labels = cv2.connectedComponents(
+        inliers.view(np.uint8), connectivity=8
+    )  # (the stats variant is 4x slower)
     if n_lab < 2:
         raise FrameError("no table in view: the chosen plane has no inlier pixels")
     areas = np.bincount(labels.reshape(-1), minlength=n_lab)
@@ -316,4 +367,6 @@ def find_table(
     pts = pixel_points(z, rows * (step * g), cols * (step * g), intr, stride).astype(np.float64)
     xy = (pts - T_ct[:3, 3]) @ T_ct[:3, :2]
     hull = convex_hull(xy)
-    return Table(plane, T_ct, region, hull, table_slab(hull, config), int(areas[biggest]) * g * g, len(merged))
+    return Table(
+        plane, T_ct, region, hull, table_slab(hull, config), int(areas[biggest]) * g * g, len(merged)
+    )

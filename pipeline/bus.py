@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from pipeline.errors import BusError
 from pipeline.protocol import Keys
 
 PERCEPTION_PORT = 7450
@@ -35,11 +36,10 @@ DEFAULT_ENDPOINTS: dict[str, tuple[list[str], list[str]]] = {
     "perception": ([f"tcp/127.0.0.1:{PERCEPTION_PORT}"], [f"tcp/127.0.0.1:{MOTION_PORT}"]),
     "motion": ([f"tcp/127.0.0.1:{MOTION_PORT}"], [f"tcp/127.0.0.1:{PERCEPTION_PORT}"]),
 }
-OTHER_ENDPOINTS: tuple[list[str], list[str]] = ([], [f"tcp/127.0.0.1:{PERCEPTION_PORT}", f"tcp/127.0.0.1:{MOTION_PORT}"])
-
-
-class BusError(RuntimeError):
-    """The Zenoh configuration or session failed (the message names the file, endpoint or key)."""
+OTHER_ENDPOINTS: tuple[list[str], list[str]] = (
+    [],
+    [f"tcp/127.0.0.1:{PERCEPTION_PORT}", f"tcp/127.0.0.1:{MOTION_PORT}"],
+)
 
 
 def _check_endpoint(e: str) -> str:
@@ -85,9 +85,16 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """The options every node shares: --prefix, --listen, --connect, --zenoh-config."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--prefix", default="ppc", help="key expression prefix (default: ppc)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT", help="listen endpoint, e.g. tcp/127.0.0.1:7450 (repeatable)")
+    g.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="listen endpoint, e.g. tcp/127.0.0.1:7450 (repeatable)",
+    )
     g.add_argument("--connect", action="append", metavar="ENDPOINT", help="connect endpoint (repeatable)")
-    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 configuration (e.g. a router on another machine)")
+    g.add_argument(
+        "--zenoh-config", metavar="FILE", help="Zenoh JSON5 configuration (e.g. a router on another machine)"
+    )
 
 
 def bus_from_args(args: argparse.Namespace, node: str) -> Bus:
@@ -134,7 +141,9 @@ class Bus:
         with self._lock:
             pub = self._publishers.get(key)
             if pub is None:
-                pub = self.session.declare_publisher(key, express=express, congestion_control=zenoh.CongestionControl.DROP)
+                pub = self.session.declare_publisher(
+                    key, express=express, congestion_control=zenoh.CongestionControl.DROP
+                )
                 self._publishers[key] = pub
                 self._declared.append(pub)
             return pub

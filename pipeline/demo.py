@@ -15,7 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from ppc_data import data_path
+
 SCENES = ["paper_a", "paper_a_insert", "paper_a_retarget", "paper_b", "trap_wall", "trap_cup"]
 
 
@@ -32,20 +33,44 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     failures = 0
-    dataset = ROOT / "data" / "datasets" / "uois-tabletop"
-    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(dataset), "--json", "--rerun", f"save:{out / 'run.rrd'}", "--plot", str(out / "run.png")]
+    dataset = data_path("datasets", "uois-tabletop")
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipeline.cli",
+        "run",
+        str(dataset),
+        "--json",
+        "--rerun",
+        f"save:{out / 'run.rrd'}",
+        "--plot",
+        str(out / "run.png"),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     try:
         s = json.loads(proc.stdout)
-        print(f"{'ppc run ' + dataset.name:18s} reached={s['reached']!s:5s} frames={s['frames']} obstacles/frame={s['obstacles_per_frame']} "
-              f"penetrated={s['penetrated']!s:5s} min_level={_lowest(s['min_level']):.3f} latency_ms_median={s['latency_ms_median']:.2f} -> {s['recording']}")
+        print(
+            f"{'ppc run ' + dataset.name:18s} reached={s['reached']!s:5s} frames={s['frames']} obstacles/frame={s['obstacles_per_frame']} "
+            f"penetrated={s['penetrated']!s:5s} min_level={_lowest(s['min_level']):.3f} latency_ms_median={s['latency_ms_median']:.2f} -> {s['recording']}"
+        )
         failures += not (s["reached"] and not s["penetrated"])
     except (json.JSONDecodeError, KeyError):
         print(f"ppc run failed (exit {proc.returncode}):\n{proc.stderr[-2000:]}", file=sys.stderr)
         failures += 1
     for name in SCENES:
-        scene = ROOT / "data" / "scenes" / f"{name}.json"
-        cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(scene), "--json", "--plot", str(out / f"{name}.png"), "--rerun", f"save:{out / name}.rrd"]
+        scene = data_path("scenes", f"{name}.json")
+        cmd = [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "simulate",
+            str(scene),
+            "--json",
+            "--plot",
+            str(out / f"{name}.png"),
+            "--rerun",
+            f"save:{out / name}.rrd",
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode == 2:
             print(proc.stderr, file=sys.stderr)
@@ -53,8 +78,10 @@ def main(argv: list[str] | None = None) -> int:
             continue
         s = json.loads(proc.stdout)
         ttr = "never" if s["time_to_reach"] is None else f"{s['time_to_reach']:.1f} s"
-        print(f"{name:18s} reached={s['reached']!s:5s} time_to_reach={ttr:8s} penetrated={s['penetrated']!s:5s} "
-              f"min_level={_lowest(s['min_level']):.3f} escapes={s['escapes']}")
+        print(
+            f"{name:18s} reached={s['reached']!s:5s} time_to_reach={ttr:8s} penetrated={s['penetrated']!s:5s} "
+            f"min_level={_lowest(s['min_level']):.3f} escapes={s['escapes']}"
+        )
         failures += not (s["reached"] and not s["penetrated"])
     print(f"figures and recordings in {out}/")
     return 1 if failures else 0

@@ -19,11 +19,15 @@ def random_obstacles(rng: np.random.Generator, k: int, dim: int = 3) -> list[Obs
         else:
             q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
             shape = Superellipsoid(rng.uniform(-0.4, 0.4, dim), axes, m, q)
-        out.append(Obstacle(f"o{i}", shape, gain=float(rng.uniform(0.005, 0.05)), eta=float(rng.uniform(0.05, 0.2))))
+        out.append(
+            Obstacle(f"o{i}", shape, gain=float(rng.uniform(0.005, 0.05)), eta=float(rng.uniform(0.05, 0.2)))
+        )
     return out
 
 
-def free_point(rng: np.random.Generator, obstacles: list[Obstacle], dim: int = 3, clearance: float = 1.05) -> np.ndarray:
+def free_point(
+    rng: np.random.Generator, obstacles: list[Obstacle], dim: int = 3, clearance: float = 1.05
+) -> np.ndarray:
     for _ in range(10_000):
         p = rng.uniform(-0.7, 0.7, dim)
         if all(o.shape.level(p) > clearance for o in obstacles):

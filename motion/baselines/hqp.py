@@ -36,14 +36,11 @@ import proxsuite
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from motion._kernels import PAR_ACTIVE, PAR_M, _evaluate
 from motion.avoidance import ObstacleArrays
-from motion.baselines import BaselineGenerator
+from motion.baselines.base import BaselineGenerator
+from motion.errors import SolverError
 from motion.generator import GeneratorOptions
-
-
-class QPError(RuntimeError):
-    """The QP solver did not return a solution (the message gives its status)."""
+from motion.kernels import PAR_ACTIVE, PAR_M, evaluate
 
 
 # -- the method: pure functions -----------------------------------------------------------------
@@ -71,7 +68,7 @@ def _constraints(p, C, A, R, par, tc, rows, bounds, level):
     K, n = C.shape
     geo = np.empty((K, 3))
     normal = np.empty((K, n))
-    _evaluate(p, C, A, R, par, geo, rows, normal)  # rows <- offsets p - c
+    evaluate(p, C, A, R, par, geo, rows, normal)  # rows <- offsets p - c
     for i in range(K):
         d, f = geo[i, 1], geo[i, 2]
         for j in range(n):
@@ -102,9 +99,11 @@ class HierarchicalQP:
         qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
-    def solve(self, rows: ArrayLike, bounds: ArrayLike, v_r: ArrayLike, jacobian: ArrayLike | None = None) -> NDArray[np.float64]:
+    def solve(
+        self, rows: ArrayLike, bounds: ArrayLike, v_r: ArrayLike, jacobian: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
         """x (n_vars,) for rows A (n_rows, n_vars), bounds b (n_rows,), task v_r and Jacobian J
-        (None: identity). Raises QPError if the solver fails."""
+        (None: identity). Raises SolverError if the solver fails."""
         A = np.asarray(rows, dtype=float)
         b = np.asarray(bounds, dtype=float)
         v_r = np.asarray(v_r, dtype=float)
@@ -141,7 +140,7 @@ class HierarchicalQP:
         self.solves += 1
         status = qp.results.info.status
         if status != proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED:
-            raise QPError(f"HQP {level}: ProxQP returned {status.name}")
+            raise SolverError(f"HQP {level}: ProxQP returned {status.name}")
         return qp.results.x.copy()
 
 
@@ -159,7 +158,9 @@ class HqpOptions(GeneratorOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.control_cycle is not None and not (math.isfinite(self.control_cycle) and self.control_cycle > 0):
+        if self.control_cycle is not None and not (
+            math.isfinite(self.control_cycle) and self.control_cycle > 0
+        ):
             raise ValueError(f"control_cycle: must be None or a number > 0, got {self.control_cycle!r}")
         if not (math.isfinite(self.damping) and self.damping >= 0):
             raise ValueError(f"damping: must be a finite number >= 0, got {self.damping!r}")
@@ -196,7 +197,7 @@ class HqpGenerator(BaselineGenerator):
                 np.minimum(self._min_level, level, out=self._min_level)
                 try:
                     v[:] = self._qp.solve(rows, bounds, vn)
-                except QPError as exc:
+                except SolverError as exc:
                     v[:] = 0.0
                     self.qp_failures += 1
                     self._log("qp_failure", None, error=str(exc))

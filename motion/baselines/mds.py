@@ -27,18 +27,18 @@ measures it. Positions in metres (task space, robot base frame) or radians (join
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import reduce
-from typing import Sequence
 
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from motion._kernels import PAR_M, _evaluate
 from motion.avoidance import Obstacle, ObstacleArrays, geometry
-from motion.baselines import BaselineGenerator
+from motion.baselines.base import BaselineGenerator
 from motion.generator import GeneratorOptions
+from motion.kernels import PAR_M, evaluate
 
 
 # -- the method: pure functions, vectorised over obstacles ----------------------------------------
@@ -72,7 +72,9 @@ def mds_weights(gamma: ArrayLike) -> NDArray[np.float64]:
     return ratio.prod(axis=1)
 
 
-def eigenvalues(gamma: ArrayLike, weights: ArrayLike, reactivity: float = 2.0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def eigenvalues(
+    gamma: ArrayLike, weights: ArrayLike, reactivity: float = 2.0
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Normal and tangent eigenvalues (K,), (K,): ``1 -+ w / |Gamma|^(1/rho)``."""
     r = np.asarray(weights, dtype=float) / np.abs(np.asarray(gamma, dtype=float)) ** (1.0 / reactivity)
     return 1.0 - r, 1.0 + r
@@ -96,7 +98,10 @@ def modulation_matrix(
     lam_n, lam_e = eigenvalues(gamma, mds_weights(gamma), reactivity)
     if velocity is not None:
         lam_n = np.where(normals @ np.asarray(velocity, dtype=float) >= 0.0, 1.0, lam_n)
-    mats = lam_e[:, None, None] * np.eye(n) + (lam_n - lam_e)[:, None, None] * normals[:, :, None] * normals[:, None, :]
+    mats = (
+        lam_e[:, None, None] * np.eye(n)
+        + (lam_n - lam_e)[:, None, None] * normals[:, :, None] * normals[:, None, :]
+    )
     return reduce(np.matmul, mats)
 
 
@@ -150,16 +155,47 @@ class MdsGenerator(BaselineGenerator):
         opt: MdsOptions = self.options  # type: ignore[assignment]
         a = self._arr
         _advance_mds(
-            self._p, self._vn, self._v, self._target, self.dynamics.alpha, self.dynamics.beta,
-            a.center, a.semi_axes, a.rotation, self._par, self.dt, n,
-            opt.safety_factor, opt.reactivity, opt.remove_tail, out_p, out_v, self._min_level,
+            self._p,
+            self._vn,
+            self._v,
+            self._target,
+            self.dynamics.alpha,
+            self.dynamics.beta,
+            a.center,
+            a.semi_axes,
+            a.rotation,
+            self._par,
+            self.dt,
+            n,
+            opt.safety_factor,
+            opt.reactivity,
+            opt.remove_tail,
+            out_p,
+            out_v,
+            self._min_level,
         )
 
 
 @njit(cache=True)
 def _advance_mds(
-    p, vn, v, target, alpha, beta, C, A, R, par, dt, n_steps, safety_factor, reactivity, remove_tail,
-    out_p, out_v, min_level,
+    p,
+    vn,
+    v,
+    target,
+    alpha,
+    beta,
+    C,
+    A,
+    R,
+    par,
+    dt,
+    n_steps,
+    safety_factor,
+    reactivity,
+    remove_tail,
+    out_p,
+    out_v,
+    min_level,
 ):
     """n_steps semi-implicit Euler cycles of MDS in place (p, vn, v); min_level (K,) is lowered to
     the levels of the positions visited (the start of each cycle and the end of the last).
@@ -174,7 +210,7 @@ def _advance_mds(
     w = np.empty(K)
     x = np.empty(n)
     for step in range(n_steps + 1):
-        _evaluate(p, C, A, R, par, geo, offset, normal)
+        evaluate(p, C, A, R, par, geo, offset, normal)
         for i in range(K):
             if 1.0 / geo[i, 2] < min_level[i]:
                 min_level[i] = 1.0 / geo[i, 2]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from motion import _kernels
+from motion import kernels
 from motion.avoidance import Obstacle, ObstacleArrays, activate, geometry, ppc_signal, ppc_terms
 from motion.superellipsoid import Superellipsoid
 
@@ -14,7 +14,9 @@ A1 = Obstacle("1", Superellipsoid([-0.47, 0, 0.185], [0.06, 0.075, 0.135]), gain
 A2 = Obstacle("2", Superellipsoid([-0.5, 0, 0.045], [0.32, 0.15, 0.15]), gain=0.02)
 B = [
     Obstacle(str(i), Superellipsoid(c, [0.1, 0.1, 0.1]), gain=0.02)
-    for i, c in enumerate([[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]])
+    for i, c in enumerate(
+        [[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]]
+    )
 ]
 DP = np.array([0.05, -0.1, 0.08])
 
@@ -72,7 +74,15 @@ def test_kernel_matches_numpy_in_any_dimension(dim):
     obstacles = []
     for i in range(6):
         q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
-        obstacles.append(Obstacle(str(i), Superellipsoid(rng.normal(size=dim) * 2, rng.uniform(0.2, 0.5, dim), float(rng.choice([1, 2, 3])), q), gain=rng.uniform(0.01, 0.1)))
+        obstacles.append(
+            Obstacle(
+                str(i),
+                Superellipsoid(
+                    rng.normal(size=dim) * 2, rng.uniform(0.2, 0.5, dim), float(rng.choice([1, 2, 3])), q
+                ),
+                gain=rng.uniform(0.01, 0.1),
+            )
+        )
     arr = ObstacleArrays.stack(obstacles, dim)
     p0 = rng.normal(size=dim) * 4 + 6
     target = rng.normal(size=dim) * 4 - 6
@@ -81,9 +91,9 @@ def test_kernel_matches_numpy_in_any_dimension(dim):
     expected = ppc_terms(arr, barrier, p).sum(axis=0)
     k = len(obstacles)
     par = np.zeros((k, 8))
-    par[:, _kernels.PAR_M], par[:, _kernels.PAR_GAIN] = arr.exponent, arr.gain
-    par[:, _kernels.PAR_GT], par[:, _kernels.PAR_RHO] = barrier.gap_target, barrier.rho
-    par[:, _kernels.PAR_W], par[:, _kernels.PAR_ACTIVE] = 1.0, 1.0
+    par[:, kernels.PAR_M], par[:, kernels.PAR_GAIN] = arr.exponent, arr.gain
+    par[:, kernels.PAR_GT], par[:, kernels.PAR_RHO] = barrier.gap_target, barrier.rho
+    par[:, kernels.PAR_W], par[:, kernels.PAR_ACTIVE] = 1.0, 1.0
     u = np.zeros(dim)
-    assert _kernels.signal_at(p, arr.center, arr.semi_axes, arr.rotation, par, u)
+    assert kernels.signal_at(p, arr.center, arr.semi_axes, arr.rotation, par, u)
     assert np.allclose(u, expected, rtol=1e-9, atol=1e-12)

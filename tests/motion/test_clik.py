@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.clik import Clik, ClikOptions
-from motion.robot import RobotError, load_robot
+from motion.robot.clik import Clik, ClikOptions
+from motion.robot.model import RobotError, load_robot
 
 Q0 = np.radians([-30, 70, 0, -80, 0, 30, 0])
 

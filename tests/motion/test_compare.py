@@ -1,4 +1,4 @@
-"""``motion.compare`` and ``ppc compare``: real runs of every method over two worker processes,
+"""``pipeline.evaluation.compare`` and ``ppc compare``: real runs of every method over two worker processes,
 the CSV, the Markdown table and the figures they write."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from motion.compare import check_methods, compare, markdown_report, summary_table
 from pipeline.cli import main
+from pipeline.evaluation.compare import check_methods, compare, markdown_report, summary_table
 
 
 def write_scene(path, name: str, target_y: float) -> None:
@@ -22,7 +22,16 @@ def write_scene(path, name: str, target_y: float) -> None:
         "duration": 15.0,
         "tolerance": 0.01,
         "dynamics": {"alpha": 10.5, "beta": 4.0},
-        "obstacles": [{"id": "s", "center": [0.0, 0.0, 0.0], "semi_axes": [0.08, 0.08, 0.08], "m": 1, "gain": 0.1, "eta": 0.1}],
+        "obstacles": [
+            {
+                "id": "s",
+                "center": [0.0, 0.0, 0.0],
+                "semi_axes": [0.08, 0.08, 0.08],
+                "m": 1,
+                "gain": 0.1,
+                "eta": 0.1,
+            }
+        ],
     }
     path.write_text(json.dumps(scene))
 
@@ -37,7 +46,9 @@ def suite(tmp_path_factory):
 
 def test_compare_writes_table_csv_and_figures(suite, tmp_path) -> None:
     rows = compare(sorted(suite.glob("*.json")), ["ppc", "mds", "hqp"], tmp_path, workers=2)
-    assert [(r["scene"], r["method"]) for r in rows] == [(s, m) for s in ("side", "behind") for m in ("ppc", "mds", "hqp")]
+    assert [(r["scene"], r["method"]) for r in rows] == [
+        (s, m) for s in ("side", "behind") for m in ("ppc", "mds", "hqp")
+    ]
     for r in rows:
         assert r["success"] == (r["reached"] and not r["penetrated"] and not r["error"])
         assert r["steps"] > 0 and r["step_us_median"] > 0
@@ -53,10 +64,26 @@ def test_compare_writes_table_csv_and_figures(suite, tmp_path) -> None:
 
 
 def test_summary_table_counts() -> None:
-    base = {"group": "random", "kind": "cup", "min_level": 1.2, "step_us_median": 2.0, "error": "", "penetrated": False}
+    base = {
+        "group": "random",
+        "kind": "cup",
+        "min_level": 1.2,
+        "step_us_median": 2.0,
+        "error": "",
+        "penetrated": False,
+    }
     rows = [
         {**base, "scene": "x", "method": "ppc", "success": True, "reached": True, "time_to_reach": 3.0},
-        {**base, "scene": "y", "method": "ppc", "success": False, "reached": True, "time_to_reach": 5.0, "penetrated": True, "min_level": 0.9},
+        {
+            **base,
+            "scene": "y",
+            "method": "ppc",
+            "success": False,
+            "reached": True,
+            "time_to_reach": 5.0,
+            "penetrated": True,
+            "min_level": 0.9,
+        },
     ]
     table = summary_table(rows, ["ppc"])
     assert "| ppc | 2 | 1 (50.0 %) | 2 | 1 | 0 | 0.9000 | 3.0 | 2.0 |" in table
@@ -69,7 +96,23 @@ def test_unknown_method() -> None:
 
 
 def test_cli(suite, tmp_path, capsys) -> None:
-    assert main(["compare", "--suite", str(suite), "--methods", "ppc,mds", "--out", str(tmp_path), "--no-figures", "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--suite",
+                str(suite),
+                "--methods",
+                "ppc,mds",
+                "--out",
+                str(tmp_path),
+                "--no-figures",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr()
     assert out.out.startswith("| method |") and "| mds | 2 |" in out.out
     assert "runs" in out.err  # the progress bar

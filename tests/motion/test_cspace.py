@@ -5,11 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from motion.cspace import (
-    TaskObstacle, enclosing_ellipse, fit_cspace_obstacles, load_task_obstacles, motion_bound, sidecar_path,
+from motion.robot.cspace import (
+    TaskObstacle,
+    enclosing_ellipse,
+    fit_cspace_obstacles,
+    load_task_obstacles,
+    motion_bound,
+    sidecar_path,
 )
-from motion.robot import RobotError, load_robot
-from motion.scene import load_scene
+from motion.robot.model import RobotError, load_robot
+from motion.scenes.scene import load_scene
 from motion.superellipsoid import Superellipsoid
 
 SCENE = __import__("pathlib").Path(__file__).resolve().parents[2] / "data" / "scenes" / "cspace_planar.json"

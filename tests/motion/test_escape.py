@@ -14,7 +14,7 @@ from motion.escape import EDGE_LEVEL, EscapePlanner, past_all, segments_free
 from motion.generator import Dynamics, Generator, GeneratorOptions
 from motion.superellipsoid import Superellipsoid
 
-# The random suite's dynamics (motion.suite): faster than the paper's simulation, short tests.
+# The random suite's dynamics (pipeline.evaluation.suite): faster than the paper's simulation, short tests.
 FAST = Dynamics(alpha=10.5, beta=4.0)
 START, TARGET = np.array([-0.4, 0.0, 0.3]), np.array([0.2, 0.0, 0.3])
 
@@ -22,7 +22,12 @@ START, TARGET = np.array([-0.4, 0.0, 0.3]), np.array([0.2, 0.0, 0.3])
 def sphere_wall() -> list[Obstacle]:
     """3 x 3 touching spheres across the start-target line, symmetric about it (Remark 1)."""
     return [
-        Obstacle(f"w{i}{j}", Superellipsoid([-0.1, 0.09 * (i - 1), 0.3 + 0.09 * (j - 1)], [0.07, 0.07, 0.07]), gain=0.02, eta=0.1)
+        Obstacle(
+            f"w{i}{j}",
+            Superellipsoid([-0.1, 0.09 * (i - 1), 0.3 + 0.09 * (j - 1)], [0.07, 0.07, 0.07]),
+            gain=0.02,
+            eta=0.1,
+        )
         for i in range(3)
         for j in range(3)
     ]

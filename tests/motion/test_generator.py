@@ -37,14 +37,18 @@ def test_obstacles_left_behind_are_deactivated_and_the_target_reached():
 
 
 def test_fade_reaches_the_target_without_penetration():
-    gen = Generator([0, 0, 0], [1, 0, 0], [SPHERE], options=GeneratorOptions(deactivation="fade", escape=False))
+    gen = Generator(
+        [0, 0, 0], [1, 0, 0], [SPHERE], options=GeneratorOptions(deactivation="fade", escape=False)
+    )
     positions, _ = gen.run(60_000)
     assert SPHERE.shape.level(positions).min() > 1.0
     assert gen.distance_to_target() < 0.005
 
 
 def test_deactivation_off_keeps_every_term():
-    gen = Generator([0, 0, 0], [1, 0, 0], [SPHERE], options=GeneratorOptions(deactivation="off", escape=False))
+    gen = Generator(
+        [0, 0, 0], [1, 0, 0], [SPHERE], options=GeneratorOptions(deactivation="off", escape=False)
+    )
     gen.run(20_000, record=False)
     assert gen.active["s"] and gen.counters["deactivations"] == 0
 

@@ -71,7 +71,9 @@ def test_lyapunov_function_never_increases_without_events(dt, seed, k):
     rng = np.random.default_rng(seed)
     obstacles = random_obstacles(rng, k)
     start, target = free_point(rng, obstacles), free_point(rng, obstacles)
-    gen = Generator(start, target, obstacles, dt=dt, options=GeneratorOptions(escape=False, deactivation="off"))
+    gen = Generator(
+        start, target, obstacles, dt=dt, options=GeneratorOptions(escape=False, deactivation="off")
+    )
     values = [gen.lyapunov()]
     for _ in range(int(round(4.0 / dt))):
         gen.step()

@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from motion.robot import ROBOTS_DIR, RobotError, capsule_clearance, load_robot
+from motion.robot.model import ROBOTS_DIR, RobotError, capsule_clearance, load_robot
 from motion.superellipsoid import Superellipsoid
 
 Q0_DEG = [-30, 70, 0, -80, 0, 30, 0]
@@ -24,7 +24,9 @@ def dh_pose(q):
     t = np.eye(4)
     for th, d, al in zip(q, DH_D, DH_ALPHA):
         ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
-        t = t @ np.array([[ct, -st * ca, st * sa, 0.0], [st, ct * ca, -ct * sa, 0.0], [0.0, sa, ca, d], [0, 0, 0, 1.0]])
+        t = t @ np.array(
+            [[ct, -st * ca, st * sa, 0.0], [st, ct * ca, -ct * sa, 0.0], [0.0, sa, ca, d], [0, 0, 0, 1.0]]
+        )
     return t[:3, :3], t[:3, 3] + TOOL * t[:3, 2]
 
 
@@ -118,8 +120,13 @@ def test_missing_and_malformed_models_are_clear_errors(tmp_path):
     with pytest.raises(RobotError, match="bad.urdf: malformed URDF"):
         load_robot(bad)
     capsule = tmp_path / "capsule.urdf"
-    text = (ROBOTS_DIR / "planar2.urdf").read_text().replace(
-        '<cylinder radius="0.02" length="0.5"/></geometry></collision>', '<capsule radius="0.02" length="0.5"/></geometry></collision>'
+    text = (
+        (ROBOTS_DIR / "planar2.urdf")
+        .read_text()
+        .replace(
+            '<cylinder radius="0.02" length="0.5"/></geometry></collision>',
+            '<capsule radius="0.02" length="0.5"/></geometry></collision>',
+        )
     )
     capsule.write_text(text)
     with pytest.raises(RobotError, match="collision> elements but"):
@@ -250,9 +257,13 @@ def test_path_clearance_finds_the_least_sampled_clearance_cheaply(lwr):
     the branch and bound gives the same minimum as evaluating all 4000 samples, evaluating few."""
     t = np.linspace(0.0, 4.0, 4000)[:, None]
     q0 = np.radians(Q0_DEG)
-    joints = q0 + np.radians([40, 15, 20, 25, 30, 20, 40]) * np.sin(t * np.array([1.1, 0.7, 1.3, 0.9, 1.7, 1.2, 2.0]))
-    shapes = [Superellipsoid(np.array([-0.4, 0.0, 0.62]), np.array([0.08, 0.2, 0.08])),
-              Superellipsoid(np.array([-0.35, 0.2, 0.65]), np.array([0.1, 0.1, 0.1]), 2.0)]
+    joints = q0 + np.radians([40, 15, 20, 25, 30, 20, 40]) * np.sin(
+        t * np.array([1.1, 0.7, 1.3, 0.9, 1.7, 1.2, 2.0])
+    )
+    shapes = [
+        Superellipsoid(np.array([-0.4, 0.0, 0.62]), np.array([0.08, 0.2, 0.08])),
+        Superellipsoid(np.array([-0.35, 0.2, 0.65]), np.array([0.1, 0.1, 0.1]), 2.0),
+    ]
     present = np.ones((len(t), 2), dtype=bool)
     present[:1500, 1] = False  # the second shape comes late: its closest approach (at t = 0) does not count
     every = lwr.link_clearance(joints, shapes)  # (S, L, K), every sample
@@ -262,6 +273,8 @@ def test_path_clearance_finds_the_least_sampled_clearance_cheaply(lwr):
     assert found.clearance == pytest.approx(brute.min(), abs=1e-12)
     assert np.unravel_index(np.argmin(brute), brute.shape) == (found.sample, found.link, found.obstacle)
     assert found.evaluated < 0.25 * len(t)
-    assert lwr.path_clearance(joints, shapes, present, check_every=1).clearance == pytest.approx(brute.min(), abs=1e-12)
+    assert lwr.path_clearance(joints, shapes, present, check_every=1).clearance == pytest.approx(
+        brute.min(), abs=1e-12
+    )
     with pytest.raises(RobotError, match="present: expected shape"):
         lwr.path_clearance(joints, shapes, present[:10])

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from motion.robot import RobotError, load_robot
-from motion.robot_simulate import simulate_robot
-from motion.scene import load_scene, parse_scene
-from motion.simulate import simulate
+from motion.robot.model import RobotError, load_robot
+from motion.scenes.arm_run import simulate_robot
+from motion.scenes.scene import load_scene, parse_scene
+from motion.scenes.simulate import simulate
 
 SCENES = Path(__file__).resolve().parents[2] / "data" / "scenes"
 
@@ -37,8 +37,11 @@ def test_paper_a_on_the_arm_tracks_and_stays_out(tmp_path):
     every = robot.link_clearance(res.joints, shapes)
     assert s["min_link_clearance"] == pytest.approx(every.min(), abs=1e-12)
     i, link, k = np.unravel_index(np.argmin(every), every.shape)
-    assert s["min_link_clearance_at"] == {"link": robot.capsules.names[link], "obstacle": ["obstacle1", "obstacle2"][k],
-                                          "time": pytest.approx(res.times[i])}
+    assert s["min_link_clearance_at"] == {
+        "link": robot.capsules.names[link],
+        "obstacle": ["obstacle1", "obstacle2"][k],
+        "time": pytest.approx(res.times[i]),
+    }
 
 
 def test_planar_joint_space_scene_runs_on_q_and_measures_the_links():

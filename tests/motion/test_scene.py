@@ -1,8 +1,6 @@
-import json
-
 import pytest
 
-from motion.scene import SceneError, load_scene, parse_scene, save_scene
+from motion.scenes.scene import SceneError, load_scene, parse_scene, save_scene
 
 GOOD = {
     "name": "s",
@@ -27,9 +25,21 @@ def with_(path, value):
 
 def test_defaults_are_filled():
     s = parse_scene(GOOD)
-    assert (s.dt, s.duration, s.tolerance, s.dynamics.alpha, s.dynamics.beta) == (0.001, 120.0, 0.005, 8.5, 1.0)
+    assert (s.dt, s.duration, s.tolerance, s.dynamics.alpha, s.dynamics.beta) == (
+        0.001,
+        120.0,
+        0.005,
+        8.5,
+        1.0,
+    )
     o = s.obstacles[0]
-    assert (o.obstacle.gain, o.obstacle.eta, o.obstacle.shape.exponent, o.appear_at, o.vanish_at) == (0.02, 0.1, 1.0, 0.0, None)
+    assert (o.obstacle.gain, o.obstacle.eta, o.obstacle.shape.exponent, o.appear_at, o.vanish_at) == (
+        0.02,
+        0.1,
+        1.0,
+        0.0,
+        None,
+    )
 
 
 @pytest.mark.parametrize(

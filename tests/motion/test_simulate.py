@@ -5,12 +5,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from motion.generator import GeneratorOptions
-from motion.scene import load_scene
-from motion.simulate import simulate
+from motion.scenes.scene import load_scene
+from motion.scenes.simulate import simulate
 
 SCENES = Path(__file__).resolve().parents[2] / "data" / "scenes"
 
@@ -40,14 +39,28 @@ def test_traps_need_the_escape_and_are_escaped(name):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_json_summary_has_the_documented_keys(tmp_path):
     out = run_cli("simulate", str(SCENES / "paper_a.json"), "--json", "--plot", str(tmp_path / "a.png"))
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
-    for key in ("scene", "method", "reached", "time_to_reach", "final_distance", "penetrated", "min_level", "path_length", "steps", "escapes", "step_us_median"):
+    for key in (
+        "scene",
+        "method",
+        "reached",
+        "time_to_reach",
+        "final_distance",
+        "penetrated",
+        "min_level",
+        "path_length",
+        "steps",
+        "escapes",
+        "step_us_median",
+    ):
         assert key in summary
     assert summary["method"] == "ppc" and len(summary["min_level"]) == 2
     assert (tmp_path / "a.png").stat().st_size > 10_000
@@ -55,7 +68,17 @@ def test_cli_json_summary_has_the_documented_keys(tmp_path):
 
 def test_cli_rejects_bad_scene_with_exit_code_2(tmp_path):
     bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps({"name": "x", "space": "task", "start": [0, 0, 0], "target": [1, 0, 0], "obstacles": [{"id": "o", "center": [1, 0, 0], "semi_axes": [0.2, 0.2, 0.2]}]}))
+    bad.write_text(
+        json.dumps(
+            {
+                "name": "x",
+                "space": "task",
+                "start": [0, 0, 0],
+                "target": [1, 0, 0],
+                "obstacles": [{"id": "o", "center": [1, 0, 0], "semi_axes": [0.2, 0.2, 0.2]}],
+            }
+        )
+    )
     out = run_cli("simulate", str(bad), "--json")
     assert out.returncode == 2
     assert "target" in out.stderr and "'o'" in out.stderr and out.stdout == ""

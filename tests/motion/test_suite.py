@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from motion.avoidance import Obstacle
-from motion.scene import load_scene, parse_scene, scene_to_dict
-from motion.suite import CLEARANCE, KINDS, free_path_exists, frame, random_scene, write_suite
+from motion.scenes.scene import load_scene, parse_scene, scene_to_dict
 from motion.superellipsoid import Superellipsoid
+from pipeline.evaluation.suite import CLEARANCE, KINDS, frame, free_path_exists, random_scene, write_suite
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,9 @@ def test_kind_contents(scenes) -> None:
         s = scenes[kind]
         line = s.start + np.linspace(0, 1, 400)[:, None] * (s.target - s.start)
         assert any(np.any(so.obstacle.shape.level(line) < 1.0) for so in s.obstacles), kind
-    exponents = {so.obstacle.shape.exponent for k in ("clutter", "appear", "retarget") for so in scenes[k].obstacles}
+    exponents = {
+        so.obstacle.shape.exponent for k in ("clutter", "appear", "retarget") for so in scenes[k].obstacles
+    }
     assert len(exponents) >= 2
 
 
@@ -75,7 +77,11 @@ def test_free_path_check() -> None:
 
 def test_write_suite(tmp_path) -> None:
     paths = write_suite(tmp_path, 3, seed=5)
-    assert [p.name for p in paths] == ["random_5_000_clutter.json", "random_5_001_cup.json", "random_5_002_wall.json"]
+    assert [p.name for p in paths] == [
+        "random_5_000_clutter.json",
+        "random_5_001_cup.json",
+        "random_5_002_wall.json",
+    ]
     for p in paths:
         scene = load_scene(p)
         assert scene.space == "task" and scene.obstacles

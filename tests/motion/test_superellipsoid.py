@@ -26,7 +26,9 @@ def test_level_is_homogeneous_and_normal_satisfies_euler_identity():
     assert np.allclose(np.einsum("ij,ij->i", offset, shape.normal(p)), shape.value(p))
     # normal = (1/2m) grad h, checked by finite differences
     eps = 1e-6
-    grad = np.stack([(shape.value(p + eps * e) - shape.value(p - eps * e)) / (2 * eps) for e in np.eye(3)], -1)
+    grad = np.stack(
+        [(shape.value(p + eps * e) - shape.value(p - eps * e)) / (2 * eps) for e in np.eye(3)], -1
+    )
     assert np.allclose(shape.normal(p), grad / (2 * shape.exponent), rtol=1e-5, atol=1e-6)
 
 

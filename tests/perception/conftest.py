@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from perception.segment import warm_up
+from perception.perceive import warm_up
 from perception.synthetic import paper_scene, touching_scene, write_dataset
 
 REPO = Path(__file__).resolve().parents[2]
@@ -27,7 +27,9 @@ def paper_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def paper_nopose_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The paper scene, one frame, no camera pose (base frame found on the table)."""
-    return write_dataset(tmp_path_factory.mktemp("paper_nopose"), paper_scene(), frames=1, seed=2, pose_given=False)
+    return write_dataset(
+        tmp_path_factory.mktemp("paper_nopose"), paper_scene(), frames=1, seed=2, pose_given=False
+    )
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,9 @@ from pipeline.recording import read_recording
 
 
 def _ppc(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", "perceive", *args], capture_output=True, text=True, timeout=240)
+    return subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "perceive", *args], capture_output=True, text=True, timeout=240
+    )
 
 
 def test_perceive_json_out_rerun_and_a_bad_frame(paper_dir: Path, tmp_path: Path) -> None:
@@ -38,7 +40,9 @@ def test_perceive_json_out_rerun_and_a_bad_frame(paper_dir: Path, tmp_path: Path
     assert first["stats"]["observed_inside"] == 1.0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames_perceived"] == 2 and summary["frames_skipped"] == 1
-    assert (out / "overlay" / "000000.png").stat().st_size > 10_000 and (out / "frames" / "000002.json").exists()
+    assert (out / "overlay" / "000000.png").stat().st_size > 10_000 and (
+        out / "frames" / "000002.json"
+    ).exists()
     entities = read_recording(rrd)
     assert "world/cloud" in entities and "world/camera/image/rgb" in entities
     shown = {name for name in entities if name.startswith("world/obstacles/")}

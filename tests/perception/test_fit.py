@@ -31,8 +31,10 @@ def _covered(fit, pts, margin):
 @pytest.mark.parametrize("seed", range(6))
 def test_every_point_is_inside_grown_by_the_margin(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    blobs = [_box_surface(rng.uniform(0.02, 0.3, 3), [*rng.uniform(-0.3, 0.3, 2), 0], 800, rng, rng.uniform(0, 3))
-             for _ in range(rng.integers(1, 4))]
+    blobs = [
+        _box_surface(rng.uniform(0.02, 0.3, 3), [*rng.uniform(-0.3, 0.3, 2), 0], 800, rng, rng.uniform(0, 3))
+        for _ in range(rng.integers(1, 4))
+    ]
     pts = np.vstack(blobs) + rng.normal(0, 0.002, (sum(map(len, blobs)), 3))
     pts[:, 2] = np.maximum(pts[:, 2], 0.0)
     for margin in (0.0, 0.1):
@@ -78,15 +80,29 @@ def test_a_sphere_is_not_split() -> None:
 
 def test_an_l_shape_and_a_lamp_are_split_and_tighter() -> None:
     rng = np.random.default_rng(2)
-    l_shape = np.vstack([_box_surface([0.3, 0.06, 0.08], [0, 0, 0], 2000, rng), _box_surface([0.06, 0.25, 0.08], [0.12, 0.15, 0], 2000, rng)])
-    lamp = np.vstack([_box_surface([0.16, 0.16, 0.02], [0, 0, 0], 1500, rng), _box_surface([0.015, 0.015, 0.28], [0, 0, 0.02], 600, rng),
-                      _box_surface([0.2, 0.2, 0.1], [0, 0, 0.30], 2000, rng)])
+    l_shape = np.vstack(
+        [
+            _box_surface([0.3, 0.06, 0.08], [0, 0, 0], 2000, rng),
+            _box_surface([0.06, 0.25, 0.08], [0.12, 0.15, 0], 2000, rng),
+        ]
+    )
+    lamp = np.vstack(
+        [
+            _box_surface([0.16, 0.16, 0.02], [0, 0, 0], 1500, rng),
+            _box_surface([0.015, 0.015, 0.28], [0, 0, 0.02], 600, rng),
+            _box_surface([0.2, 0.2, 0.1], [0, 0, 0.30], 2000, rng),
+        ]
+    )
 
-
-    def under_shade_seen(q: np.ndarray) -> np.ndarray:  # the camera sees the table under the shade, beside the pole
+    def under_shade_seen(
+        q: np.ndarray,
+    ) -> np.ndarray:  # the camera sees the table under the shade, beside the pole
         return (q[:, 2] > 0.025) & (q[:, 2] < 0.295) & (np.max(np.abs(q[:, :2]), axis=1) > 0.012)
 
-    cases = ((l_shape, None, 0.3 * 0.06 * 0.08 + 0.06 * 0.25 * 0.08), (lamp, under_shade_seen, 0.16**2 * 0.02 + 0.015**2 * 0.28 + 0.2**2 * 0.1))
+    cases = (
+        (l_shape, None, 0.3 * 0.06 * 0.08 + 0.06 * 0.25 * 0.08),
+        (lamp, under_shade_seen, 0.16**2 * 0.02 + 0.015**2 * 0.28 + 0.2**2 * 0.1),
+    )
     for pts, free, true_volume in cases:
         one = fit_object(pts, None, FitConfig(max_parts=1), free)
         many = fit_object(pts, None, FitConfig(max_parts=4), free)
@@ -101,8 +117,8 @@ def test_carving_drops_virtual_points_seen_through() -> None:
     shade = _box_surface([0.2, 0.2, 0.1], [0, 0, 0.3], 2000, rng)
     pole = _box_surface([0.015, 0.015, 0.3], [0, 0, 0.0], 800, rng)
     pts = np.vstack([shade, pole])
-    everything_free = lambda q: np.ones(len(q), dtype=bool)  # noqa: E731
-    nothing_free = lambda q: np.zeros(len(q), dtype=bool)  # noqa: E731
+    everything_free = lambda q: np.ones(len(q), dtype=bool)
+    nothing_free = lambda q: np.zeros(len(q), dtype=bool)
     carved = fit_object(pts, None, FitConfig(), free=everything_free)
     solid = fit_object(pts, None, FitConfig(), free=nothing_free)
     assert carved.stats["virtual_points"] == 0 and solid.stats["virtual_points"] > 0
@@ -138,7 +154,9 @@ def _two_piece_brute_force(local, min_count, floor, min_extent):
 @pytest.mark.parametrize("seed", range(4))
 def test_best_cut_is_the_brute_force_optimum(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    local = np.round(rng.uniform(0, 0.2, (120, 3)), 3 if seed % 2 else 6)  # with and without equal coordinates
+    local = np.round(
+        rng.uniform(0, 0.2, (120, 3)), 3 if seed % 2 else 6
+    )  # with and without equal coordinates
     vol, ax, thr = best_cut(local, 10, 0.002, 0.01, bins=0)
     ref = _two_piece_brute_force(local, 10, 0.002, 0.01)
     assert ax == ref[1] and vol == pytest.approx(ref[0], rel=1e-12) and thr == pytest.approx(ref[2])
@@ -160,7 +178,9 @@ def test_only_non_dominated_vertices_can_hold_the_maximum_level() -> None:
     front = _maxima(np.abs(verts), np.argsort(-np.abs(verts[:, 0])))
     assert len(front) < len(verts) / 5
     for _ in range(20):
-        shape = Superellipsoid(np.zeros(3), rng.uniform(0.05, 0.3, 3), float(rng.choice([1.0, 1.5, 2.0, 4.0, 8.0])))
+        shape = Superellipsoid(
+            np.zeros(3), rng.uniform(0.05, 0.3, 3), float(rng.choice([1.0, 1.5, 2.0, 4.0, 8.0]))
+        )
         assert shape.level(verts[front]).max() == shape.level(verts).max()
 
 

@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 from perception.errors import DatasetError
-from perception.frames import FolderDataset, Intrinsics, PairDataset, TumDataset, import_dataset, open_dataset, write_camera, write_frame
+from perception.frames import (
+    FolderDataset,
+    Intrinsics,
+    PairDataset,
+    TumDataset,
+    import_dataset,
+    open_dataset,
+    write_camera,
+    write_frame,
+)
 
 INTR = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0, 1000.0)
 
@@ -19,7 +28,13 @@ def _dataset(root: Path, n: int = 3) -> Path:
     write_camera(root, INTR)
     rng = np.random.default_rng(0)
     for i in range(n):
-        write_frame(root, f"{i:06d}", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8), np.full((48, 64), 0.5 + 0.1 * i), INTR)
+        write_frame(
+            root,
+            f"{i:06d}",
+            rng.integers(0, 255, (48, 64, 3), dtype=np.uint8),
+            np.full((48, 64), 0.5 + 0.1 * i),
+            INTR,
+        )
     return root
 
 
@@ -37,17 +52,21 @@ def test_frames_json_gives_stamps_and_poses(tmp_path: Path) -> None:
     root = _dataset(tmp_path, 2)
     T = np.eye(4)
     T[:3, 3] = [0.1, 0.2, 0.3]
-    (root / "frames.json").write_text(json.dumps({"frames": [{"name": "000001", "stamp": 4.5, "T_base_camera": T.tolist()}]}))
+    (root / "frames.json").write_text(
+        json.dumps({"frames": [{"name": "000001", "stamp": 4.5, "T_base_camera": T.tolist()}]})
+    )
     f = open_dataset(root).read(1)
     assert f.stamp == 4.5 and np.allclose(f.T_base_camera, T)
 
 
 @pytest.mark.parametrize(
     "camera, key",
-    [({"width": 64, "height": 48, "fx": 50, "fy": 50, "cx": 32}, "cy"),
-     ({"width": 64, "height": 48, "fx": -1, "fy": 50, "cx": 32, "cy": 24}, "fx"),
-     ({"width": "64", "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}, "width"),
-     ({"width": 64.5, "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}, "width")],
+    [
+        ({"width": 64, "height": 48, "fx": 50, "fy": 50, "cx": 32}, "cy"),
+        ({"width": 64, "height": 48, "fx": -1, "fy": 50, "cx": 32, "cy": 24}, "fx"),
+        ({"width": "64", "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}, "width"),
+        ({"width": 64.5, "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}, "width"),
+    ],
 )
 def test_wrong_intrinsics_file_names_file_and_key(tmp_path: Path, camera: dict, key: str) -> None:
     root = _dataset(tmp_path, 1)
@@ -103,7 +122,9 @@ def test_tum_associates_by_timestamp(tmp_path: Path) -> None:
     rgb_lines, depth_lines = ["# rgb"], ["# depth"]
     for k, t in enumerate([1.0, 1.033, 1.066]):
         cv2.imwrite(str(tmp_path / "rgb" / f"{t:.3f}.png"), np.zeros((480, 640, 3), np.uint8))
-        cv2.imwrite(str(tmp_path / "depth" / f"{t + 0.005:.3f}.png"), np.full((480, 640), 5000 * (1 + k), np.uint16))
+        cv2.imwrite(
+            str(tmp_path / "depth" / f"{t + 0.005:.3f}.png"), np.full((480, 640), 5000 * (1 + k), np.uint16)
+        )
         rgb_lines.append(f"{t:.3f} rgb/{t:.3f}.png")
         depth_lines.append(f"{t + 0.005:.3f} depth/{t + 0.005:.3f}.png")
     depth_lines.append("5.0 depth/none.png")  # no colour within 20 ms: not a pair
@@ -118,7 +139,9 @@ def test_tum_associates_by_timestamp(tmp_path: Path) -> None:
 
 def test_single_pair(tmp_path: Path) -> None:
     root = _dataset(tmp_path, 1)
-    ds = open_dataset(root / "color" / "000000.png", depth=root / "depth" / "000000.png", camera=root / "camera.json")
+    ds = open_dataset(
+        root / "color" / "000000.png", depth=root / "depth" / "000000.png", camera=root / "camera.json"
+    )
     assert isinstance(ds, PairDataset) and len(ds) == 1
     assert np.allclose(ds.read(0).depth, 0.5)
     with pytest.raises(DatasetError, match="--camera"):

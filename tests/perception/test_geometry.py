@@ -17,7 +17,9 @@ def test_convex_hull_matches_scipy_and_is_counter_clockwise() -> None:
         assert {tuple(p) for p in hull} == {tuple(p) for p in ref}
         area = np.sum(hull[:, 0] * np.roll(hull[:, 1], -1) - np.roll(hull[:, 0], -1) * hull[:, 1])
         assert area > 0
-    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2)  # collinear points dropped
+    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(
+        -1, 2
+    )  # collinear points dropped
     assert {tuple(p) for p in convex_hull(grid)} == {(0, 0), (4, 0), (4, 3), (0, 3)}
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from perception.errors import FrameError
 from perception.frames import RGBDFrame, open_dataset
-from perception.perceive import PerceptionConfig, Perceiver, containment, perceive_frame
+from perception.perceive import Perceiver, PerceptionConfig, containment, perceive_frame
 from perception.synthetic import evaluate, load_ground_truth
 
 UOIS = Path(__file__).resolve().parents[2] / "data" / "datasets" / "uois-tabletop"
@@ -136,8 +136,15 @@ def test_empty_table(paper_dir: Path) -> None:
 
 def test_huge_frame_is_decimated_with_a_warning(real0: RGBDFrame) -> None:
     big = np.repeat(np.repeat(real0.depth, 3, axis=0), 3, axis=1)
-    intr = replace(real0.intrinsics, width=1920, height=1440, fx=real0.intrinsics.fx * 3, fy=real0.intrinsics.fy * 3,
-                   cx=real0.intrinsics.cx * 3 + 1, cy=real0.intrinsics.cy * 3 + 1)
+    intr = replace(
+        real0.intrinsics,
+        width=1920,
+        height=1440,
+        fx=real0.intrinsics.fx * 3,
+        fy=real0.intrinsics.fy * 3,
+        cx=real0.intrinsics.cx * 3 + 1,
+        cy=real0.intrinsics.cy * 3 + 1,
+    )
     r = perceive_frame(replace(real0, depth=big, color=None, intrinsics=intr))
     assert r.stride >= 2 and "larger than expected" in r.warnings[0]
     assert containment(r) == 1.0 and len(r.object_ids) >= 3

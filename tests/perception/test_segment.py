@@ -69,5 +69,7 @@ def test_footprint_split_separates_only_what_stands_apart() -> None:
     assert set(groups[:500]) == {0} and set(groups[500:]) == {1}
     touching = split_footprint(np.vstack([a, b - [0.15, 0, 0]]).astype(np.float32), 0.01, 50)
     assert np.all(touching == 0)
-    crumbs = split_footprint(np.vstack([a, b[:10]]).astype(np.float32), 0.01, 50)  # too few: joins the largest
+    crumbs = split_footprint(
+        np.vstack([a, b[:10]]).astype(np.float32), 0.01, 50
+    )  # too few: joins the largest
     assert np.all(crumbs == 0)

@@ -34,15 +34,25 @@ class Procs:
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen[str]] = []
 
-    def start(self, *args: str, env: dict[str, str] | None = None, stdin: int | None = None) -> subprocess.Popen[str]:
+    def start(
+        self, *args: str, env: dict[str, str] | None = None, stdin: int | None = None
+    ) -> subprocess.Popen[str]:
         full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         p = subprocess.Popen(
-            [sys.executable, *args], cwd=REPO, env=full_env, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            [sys.executable, *args],
+            cwd=REPO,
+            env=full_env,
+            stdin=stdin,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         self.procs.append(p)
         return p
 
-    def stop(self, p: subprocess.Popen[str], sig: int = signal.SIGINT, timeout: float = 10.0) -> tuple[int, str, str]:
+    def stop(
+        self, p: subprocess.Popen[str], sig: int = signal.SIGINT, timeout: float = 10.0
+    ) -> tuple[int, str, str]:
         if p.poll() is None:
             p.send_signal(sig)
         try:
@@ -50,7 +60,9 @@ class Procs:
         except subprocess.TimeoutExpired:
             p.kill()
             out, err = p.communicate()
-            raise AssertionError(f"process {p.args} did not stop within {timeout} s; stderr:\n{err}")
+            raise AssertionError(
+                f"process {p.args} did not stop within {timeout} s; stderr:\n{err}"
+            ) from None
         return p.returncode, out, err
 
     def cleanup(self) -> None:

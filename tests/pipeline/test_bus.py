@@ -38,7 +38,9 @@ def test_config_defaults_multicast_off_and_explicit_endpoints(tmp_path: Path) ->
     assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7451"]
     # a file that asks for multicast still gets it off; command-line endpoints win
     f = tmp_path / "z.json5"
-    f.write_text('{ mode: "client", // a router elsewhere\n connect: { endpoints: ["tcp/192.0.2.1:7447"] },\n scouting: { multicast: { enabled: true } } }')
+    f.write_text(
+        '{ mode: "client", // a router elsewhere\n connect: { endpoints: ["tcp/192.0.2.1:7447"] },\n scouting: { multicast: { enabled: true } } }'
+    )
     c = zenoh_config(None, None, f)
     assert json.loads(c.get_json("mode")) == "client"
     assert json.loads(c.get_json("scouting/multicast/enabled")) is False
@@ -135,7 +137,9 @@ def test_two_processes_and_clean_exit(ports, procs) -> None:
         seen: list[tuple[str, bool]] = []
         me.subscribe("t2/pong", lambda b, k: pongs.append(b))
         me.watch_alive(lambda n, alive: seen.append((n, alive)))
-        child = procs.start("-c", CHILD, f"tcp/127.0.0.1:{p[1]}", f"tcp/127.0.0.1:{p[0]}", "close", stdin=subprocess.PIPE)
+        child = procs.start(
+            "-c", CHILD, f"tcp/127.0.0.1:{p[1]}", f"tcp/127.0.0.1:{p[0]}", "close", stdin=subprocess.PIPE
+        )
         assert child.stdout.readline().strip() == "ready"
         assert me.wait_for("child", 10.0)
         assert _wait(lambda: (me.put("t2/ping", b"hello"), bool(pongs))[1], 10.0)

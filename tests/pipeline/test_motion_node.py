@@ -31,7 +31,9 @@ class Peer:
     """The test's own Zenoh session: publishes obstacles/targets, serves the latest set, reads states."""
 
     def __init__(self, listen: int, connect: int) -> None:
-        self.bus = Bus(zenoh_config([f"tcp/127.0.0.1:{listen}"], [f"tcp/127.0.0.1:{connect}"]), Keys(), "perception")
+        self.bus = Bus(
+            zenoh_config([f"tcp/127.0.0.1:{listen}"], [f"tcp/127.0.0.1:{connect}"]), Keys(), "perception"
+        )
         self.states: list[State] = []
         self.latest: bytes | None = None
         self.seq = 0
@@ -101,7 +103,12 @@ def test_plain_client_malformed_messages_restart_and_safe_stop(ports, procs) -> 
     pm, pt = ports(2)
     # 1. a plain Zenoh client drives the node: obstacles + target in, state out
     motion = procs.start(*motion_argv(pm, pt))
-    client = subprocess.run([sys.executable, "-c", PLAIN_CLIENT, f"tcp/127.0.0.1:{pm}"], capture_output=True, text=True, timeout=60)
+    client = subprocess.run(
+        [sys.executable, "-c", PLAIN_CLIENT, f"tcp/127.0.0.1:{pm}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert client.returncode == 0, client.stderr
     out = json.loads(client.stdout)
     st = out["state"]
@@ -146,7 +153,15 @@ def test_plain_client_malformed_messages_restart_and_safe_stop(ports, procs) -> 
             time.sleep(0.002)
         st = peer.wait_state(lambda s: s.rejected >= 100, publish=(TABLE, BOX))
         assert st.rejected == 100
-        assert st.rejected_by_reason == {"parse": 20, "schema": 10, "missing": 10, "length": 20, "value": 20, "nonfinite": 10, "type": 10}
+        assert st.rejected_by_reason == {
+            "parse": 20,
+            "schema": 10,
+            "missing": 10,
+            "length": 20,
+            "value": 20,
+            "nonfinite": 10,
+            "type": 10,
+        }
         assert st.last_rejection.startswith("ppc/")
         assert motion.poll() is None and st.status in ("moving", "reached")
 
@@ -218,7 +233,9 @@ def test_external_robot_driver(ports, procs) -> None:
 
 
 def test_bad_start_is_a_clear_error(procs) -> None:
-    p = procs.start("-m", "pipeline.cli", "motion-node", "--start-joints-deg", "0", "200", "0", "0", "0", "0", "0")
+    p = procs.start(
+        "-m", "pipeline.cli", "motion-node", "--start-joints-deg", "0", "200", "0", "0", "0", "0", "0"
+    )
     _, err = p.communicate(timeout=60)
     code = p.returncode
     assert code == 2 and "start_joints_deg" in err and "outside its range" in err

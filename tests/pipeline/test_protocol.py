@@ -29,7 +29,14 @@ TABLE = Superellipsoid([0.6, 0.0, -0.02], [0.4, 0.3, 0.02], 2.0)
 
 
 def _set() -> ObstacleSet:
-    return ObstacleSet((Obstacle("table", TABLE), Obstacle("box", BOX, gain=0.01, eta=0.2)), seq=7, frame=3, stamp=10.5, sent=10.6, source="perception")
+    return ObstacleSet(
+        (Obstacle("table", TABLE), Obstacle("box", BOX, gain=0.01, eta=0.2)),
+        seq=7,
+        frame=3,
+        stamp=10.5,
+        sent=10.6,
+        source="perception",
+    )
 
 
 def test_keys_under_prefix() -> None:
@@ -50,7 +57,14 @@ def test_obstacle_set_round_trip_and_documented_keys() -> None:
     d = json.loads(raw)
     assert d["schema"] == SCHEMA == 1
     assert set(d) == {"schema", "seq", "frame", "stamp", "sent", "source", "obstacles"}
-    assert d["obstacles"][0] == {"id": "table", "center": [0.6, 0.0, -0.02], "semi_axes": [0.4, 0.3, 0.02], "m": 2.0, "gain": 0.02, "eta": 0.1}
+    assert d["obstacles"][0] == {
+        "id": "table",
+        "center": [0.6, 0.0, -0.02],
+        "semi_axes": [0.4, 0.3, 0.02],
+        "m": 2.0,
+        "gain": 0.02,
+        "eta": 0.1,
+    }
     assert len(d["obstacles"][1]["rotation"]) == 4
     back = ObstacleSet.from_bytes(raw)
     assert (back.seq, back.frame, back.stamp, back.sent, back.source) == (7, 3, 10.5, 10.6, "perception")
@@ -63,14 +77,25 @@ def test_obstacle_set_round_trip_and_documented_keys() -> None:
 
 def test_wire_obstacle_is_a_scene_obstacle() -> None:
     """The same keys as scene files: a scene's obstacle entry parses to the same shape."""
-    from motion.scene import parse_scene
+    from motion.scenes.scene import parse_scene
 
-    entry = {"id": "1", "center": [-0.47, 0.0, 0.185], "semi_axes": [0.06, 0.075, 0.135], "m": 1, "gain": 0.01, "eta": 0.1}
-    scene = parse_scene({"name": "s", "space": "task", "start": [0, 0.5, 0.2], "target": [0, -0.5, 0.2], "obstacles": [entry]})
+    entry = {
+        "id": "1",
+        "center": [-0.47, 0.0, 0.185],
+        "semi_axes": [0.06, 0.075, 0.135],
+        "m": 1,
+        "gain": 0.01,
+        "eta": 0.1,
+    }
+    scene = parse_scene(
+        {"name": "s", "space": "task", "start": [0, 0.5, 0.2], "target": [0, -0.5, 0.2], "obstacles": [entry]}
+    )
     ours = obstacle_from_wire(entry)
     theirs = scene.obstacles[0].obstacle
     assert ours.id == theirs.id and ours.gain == theirs.gain and ours.eta == theirs.eta
-    assert np.allclose(ours.shape.center, theirs.shape.center) and np.allclose(ours.shape.semi_axes, theirs.shape.semi_axes)
+    assert np.allclose(ours.shape.center, theirs.shape.center) and np.allclose(
+        ours.shape.semi_axes, theirs.shape.semi_axes
+    )
     assert obstacle_from_wire(obstacle_to_wire(ours)).shape.exponent == 1.0
 
 
@@ -105,7 +130,11 @@ BAD_OBSTACLES = [
     (_obstacles_payload(o1_center=[0, 0]), "length", "obstacles.obstacles[1].center"),
     (_obstacles_payload(o1_semi_axes=[1, 1, 1, 1]), "length", "obstacles.obstacles[1].semi_axes"),
     (_obstacles_payload(o1_semi_axes=[1, 0, 1]), "value", "obstacles.obstacles[1].semi_axes[1]"),
-    (_obstacles_payload(o1_center=[0, 0, 12345.5]).replace(b"12345.5", b"1e999"), "nonfinite", "obstacles.obstacles[1].center[2]"),
+    (
+        _obstacles_payload(o1_center=[0, 0, 12345.5]).replace(b"12345.5", b"1e999"),
+        "nonfinite",
+        "obstacles.obstacles[1].center[2]",
+    ),
     (_obstacles_payload(o1_center=[0, "x", 0]), "type", "obstacles.obstacles[1].center[1]"),
     (_obstacles_payload(o1_center=[0, 10**400, 0]), "nonfinite", "obstacles.obstacles[1].center[1]"),
     (_obstacles_payload(o1_center=[0, True, 0]), "type", "obstacles.obstacles[1].center[1]"),
@@ -146,8 +175,12 @@ def test_sender_refuses_nonfinite() -> None:
 
 
 def test_target_round_trip() -> None:
-    t = Target.from_bytes(Target(np.array([0.4, -0.3, 0.3]), np.array([0, 0, 0, 2.0]), seq=2, stamp=1.0).to_bytes())
-    assert np.allclose(t.position, [0.4, -0.3, 0.3]) and np.allclose(t.orientation, [0, 0, 0, 1]) and t.seq == 2
+    t = Target.from_bytes(
+        Target(np.array([0.4, -0.3, 0.3]), np.array([0, 0, 0, 2.0]), seq=2, stamp=1.0).to_bytes()
+    )
+    assert (
+        np.allclose(t.position, [0.4, -0.3, 0.3]) and np.allclose(t.orientation, [0, 0, 0, 1]) and t.seq == 2
+    )
     t = Target.from_bytes(b'{"schema": 1, "position": [1, 2, 3]}')
     assert t.orientation is None
     for bad, field in ((b'{"schema": 1, "position": [1, 2]}', "target.position"), (b'{"schema": 1}', "target.position"),
@@ -166,8 +199,16 @@ def test_state_round_trip() -> None:
     )  # fmt: skip
     raw = s.to_bytes()
     back = State.from_bytes(raw)
-    assert back.status == "holding" and back.obstacles == ("table", "box") and back.rejected_by_reason == {"parse": 2, "schema": 1}
-    assert np.allclose(back.joint_positions, s.joint_positions) and back.min_level == 1.3 and back.latency_ms == 0.4
+    assert (
+        back.status == "holding"
+        and back.obstacles == ("table", "box")
+        and back.rejected_by_reason == {"parse": 2, "schema": 1}
+    )
+    assert (
+        np.allclose(back.joint_positions, s.joint_positions)
+        and back.min_level == 1.3
+        and back.latency_ms == 0.4
+    )
     d = json.loads(raw)
     d["min_level"] = None
     assert State.from_bytes(json.dumps(d)).min_level is None
@@ -179,7 +220,9 @@ def test_state_round_trip() -> None:
 
 
 def test_joint_messages_round_trip_and_lengths() -> None:
-    c = JointCommand.from_bytes(JointCommand(np.arange(7.0), np.ones(7), time=0.5, seq=3).to_bytes(), n_joints=7)
+    c = JointCommand.from_bytes(
+        JointCommand(np.arange(7.0), np.ones(7), time=0.5, seq=3).to_bytes(), n_joints=7
+    )
     assert np.allclose(c.positions, np.arange(7.0)) and c.seq == 3 and c.time == 0.5
     s = JointState.from_bytes(JointState(np.zeros(7)).to_bytes(), n_joints=7)
     assert s.velocities is None
@@ -205,7 +248,9 @@ def test_rgbd_round_trip_u16_and_f32() -> None:
     assert (back.fx, back.cy, back.frame, back.stamp) == (612.9, 24.2, 5, 12.5)
     assert np.allclose(back.T_base_camera, T)
     assert np.allclose(back.depth_m(), depth / 1000.0)
-    f = RGBDMessage.from_bytes(RGBDMessage(color, depth.astype(np.float32) / 1000, 600, 600, 32, 24).to_bytes())
+    f = RGBDMessage.from_bytes(
+        RGBDMessage(color, depth.astype(np.float32) / 1000, 600, 600, 32, 24).to_bytes()
+    )
     assert f.depth.dtype == np.float32 and f.T_base_camera is None
     assert np.allclose(f.depth_m(), depth / 1000.0)
 
@@ -250,7 +295,10 @@ def test_decode_cache_reuses_unchanged_and_noisy_obstacles() -> None:
     for key, value in (("m", 3.0), ("gain", 0.5)):
         e = json.loads(json.dumps(d))
         e["obstacles"][1][key] = value
-        assert ObstacleSet.from_bytes(json.dumps(e), dict(cache), tolerance=0.002).obstacles[1] is not moved.obstacles[1]
+        assert (
+            ObstacleSet.from_bytes(json.dumps(e), dict(cache), tolerance=0.002).obstacles[1]
+            is not moved.obstacles[1]
+        )
     e = json.loads(json.dumps(d))
     e["obstacles"][1]["semi_axes"][0] = -1e-9
     with pytest.raises(ProtocolError, match="semi_axes"):

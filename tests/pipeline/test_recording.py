@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pipeline.recording as R
 from motion.superellipsoid import Superellipsoid
-from pipeline import recording as R
 
 REPO = Path(__file__).resolve().parents[2]
 LWR_URDF = REPO / "data" / "robots" / "lwr4plus.urdf"
@@ -33,7 +33,10 @@ def test_parse_spec() -> None:
     assert R.parse_spec("save:a/b.rrd") == ("save", "a/b.rrd")
     assert R.parse_spec("run.rrd") == ("save", "run.rrd")
     assert R.parse_spec("spawn") == ("spawn", None)
-    assert R.parse_spec("connect:rerun+http://127.0.0.1:9876/proxy") == ("connect", "rerun+http://127.0.0.1:9876/proxy")
+    assert R.parse_spec("connect:rerun+http://127.0.0.1:9876/proxy") == (
+        "connect",
+        "rerun+http://127.0.0.1:9876/proxy",
+    )
     assert R.parse_spec("connect") == ("connect", None)
     for bad in ("save:", "rerun", "foo.txt"):
         with pytest.raises(R.RecordingError, match="--rerun"):
@@ -93,7 +96,20 @@ def test_recording_round_trip(tmp_path: Path) -> None:
     assert joints == ["j1"]
 
     entities = R.read_recording(path)
-    for name in (R.WORLD, R.CAMERA, R.CAMERA_IMAGE, R.RGB, R.DEPTH, R.CLOUD, R.EE, R.EE_PATH, R.TARGET, R.SPEED, R.STATUS, R.SUMMARY):
+    for name in (
+        R.WORLD,
+        R.CAMERA,
+        R.CAMERA_IMAGE,
+        R.RGB,
+        R.DEPTH,
+        R.CLOUD,
+        R.EE,
+        R.EE_PATH,
+        R.TARGET,
+        R.SPEED,
+        R.STATUS,
+        R.SUMMARY,
+    ):
         assert name in entities, name
     assert R.child(R.OBSTACLES, "table") == "world/obstacles/table"
     assert R.child(R.OBSTACLES, "box 1") in entities and "world/obstacles/table" in entities
@@ -113,7 +129,9 @@ def test_recording_round_trip(tmp_path: Path) -> None:
     assert sorted(e.frames) == [0, 1, 2]
     centers = [c for c in e.values("center") if c is not None]
     assert np.allclose(centers[0], box.center)
-    back = Superellipsoid.from_quaternion(centers[0], e.last("semi_axes"), float(e.last("m")[0]), e.last("quaternion"))
+    back = Superellipsoid.from_quaternion(
+        centers[0], e.last("semi_axes"), float(e.last("m")[0]), e.last("quaternion")
+    )
     assert np.allclose(back.rotation, box.rotation, atol=1e-9)
     vertices = e.last("Mesh3D:vertex_positions")
     assert np.allclose(box.level(vertices), 1.0, atol=1e-4)

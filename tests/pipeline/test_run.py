@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import recording as R
+import pipeline.recording as R
 from pipeline.bus import Bus, zenoh_config
 from pipeline.protocol import Keys, ObstacleSet, State
 
@@ -62,7 +62,12 @@ def test_ppc_run_end_to_end_and_recording(tmp_path: Path) -> None:
     assert summary.frames == 1 and summary.obstacles_per_frame == {0: s["obstacles_per_frame"][0]}
     assert summary.reached is True and summary.final_status == "reached"
     assert summary.summary["recording"] == str(rrd)
-    out = subprocess.run([sys.executable, "-m", "pipeline.cli", "inspect", str(rrd), "--json"], capture_output=True, text=True, cwd=REPO)
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "inspect", str(rrd), "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert out.returncode == 0 and json.loads(out.stdout)["reached"] is True
 
 

@@ -18,7 +18,9 @@ TOL = 1e-9
 P0 = np.array([-0.494, 0.285, 0.021])
 SCENE_B = [
     Obstacle(str(i), Superellipsoid(c, [0.1, 0.1, 0.1]), 0.02)
-    for i, c in enumerate([[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]])
+    for i, c in enumerate(
+        [[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]]
+    )
 ]
 TARGET_B = np.array([0.220, 0.132, 0.121])
 
@@ -36,7 +38,9 @@ def projection(A: np.ndarray, b: np.ndarray, v: np.ndarray) -> np.ndarray:
                     x = v + As.T @ np.linalg.solve(As @ As.T, b[S] - As @ v)
                 except np.linalg.LinAlgError:
                     continue
-            if np.all(A @ x >= b - 1e-12) and (best is None or np.linalg.norm(x - v) < np.linalg.norm(best - v)):
+            if np.all(A @ x >= b - 1e-12) and (
+                best is None or np.linalg.norm(x - v) < np.linalg.norm(best - v)
+            ):
                 best = x
     return best
 
@@ -116,7 +120,11 @@ def test_paper_scene_b_trapped_and_spheres_not_entered() -> None:
 def test_reaches_around_a_single_sphere() -> None:
     sphere = Obstacle("s", Superellipsoid([0.0, 0.0, 0.0], [0.1, 0.1, 0.1]))
     gen = HqpGenerator(
-        [-0.3, 0.05, 0.0], [0.3, 0.0, 0.0], [sphere], dynamics=Dynamics(10.5, 4.0), options=GeneratorOptions(reach_tolerance=0.005)
+        [-0.3, 0.05, 0.0],
+        [0.3, 0.0, 0.0],
+        [sphere],
+        dynamics=Dynamics(10.5, 4.0),
+        options=GeneratorOptions(reach_tolerance=0.005),
     )
     gen.run(15_000, record=False)
     assert gen.status == "reached"
@@ -125,6 +133,10 @@ def test_reaches_around_a_single_sphere() -> None:
 
 def test_options() -> None:
     gen = HqpGenerator(P0, TARGET_B, SCENE_B, options=GeneratorOptions(escape=True, reach_tolerance=0.01))
-    assert isinstance(gen.options, HqpOptions) and gen.options.escape is False and gen.options.reach_tolerance == 0.01
+    assert (
+        isinstance(gen.options, HqpOptions)
+        and gen.options.escape is False
+        and gen.options.reach_tolerance == 0.01
+    )
     with pytest.raises(ValueError, match="control_cycle"):
         HqpOptions(control_cycle=0.0)

@@ -27,7 +27,9 @@ SCENE_A = [
 TARGET_A = np.array([-0.495, -0.3, 0.18])
 SCENE_B = [
     Obstacle(str(i), Superellipsoid(c, [0.1, 0.1, 0.1]), 0.02)
-    for i, c in enumerate([[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]])
+    for i, c in enumerate(
+        [[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]]
+    )
 ]
 TARGET_B = np.array([0.220, 0.132, 0.121])
 
@@ -98,7 +100,12 @@ def test_weights() -> None:
 def test_compiled_step_matches_the_numpy_statement() -> None:
     rng = np.random.default_rng(3)
     obstacles = [
-        Obstacle(f"o{i}", Superellipsoid.from_quaternion(rng.uniform(-0.3, 0.3, 3), rng.uniform(0.04, 0.12, 3), m, rng.normal(size=4)))
+        Obstacle(
+            f"o{i}",
+            Superellipsoid.from_quaternion(
+                rng.uniform(-0.3, 0.3, 3), rng.uniform(0.04, 0.12, 3), m, rng.normal(size=4)
+            ),
+        )
         for i, m in enumerate([1.0, 2.0, 3.5])
     ]
     start, target = np.array([-0.6, 0.05, 0.0]), np.array([0.6, -0.05, 0.1])

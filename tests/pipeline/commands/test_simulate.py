@@ -15,8 +15,19 @@ SCENES = Path(__file__).resolve().parents[3] / "data" / "scenes"
 def test_recording_of_an_inserted_obstacle_scene(tmp_path):
     rrd = tmp_path / "a.rrd"
     out = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "simulate", str(SCENES / "paper_a_insert.json"), "--json", "--rerun", f"save:{rrd}"],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "simulate",
+            str(SCENES / "paper_a_insert.json"),
+            "--json",
+            "--rerun",
+            f"save:{rrd}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motion.robot import load_robot
+from motion.robot.model import load_robot
 from pipeline.recording import EE, ROBOT, read_recording, summarize_recording
 
 REPO = Path(__file__).resolve().parents[3]
@@ -20,11 +20,13 @@ JOINTS = f"{ROBOT}/joints"
 
 def rotation(quat_xyzw):
     x, y, z, w = np.asarray(quat_xyzw, dtype=float).reshape(4) / np.linalg.norm(quat_xyzw)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_recording_of_paper_a_on_the_arm_moves_the_joints_to_the_target(tmp_path):
@@ -33,8 +35,20 @@ def test_recording_of_paper_a_on_the_arm_moves_the_joints_to_the_target(tmp_path
     scene_path, rrd = tmp_path / "paper_a_robot.json", tmp_path / "arm.rrd"
     scene_path.write_text(json.dumps(scene))
     out = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "simulate", str(scene_path), "--json", "--rerun", f"save:{rrd}"],
-        capture_output=True, text=True, timeout=300, cwd=REPO,
+        [
+            sys.executable,
+            "-m",
+            "pipeline.cli",
+            "simulate",
+            str(scene_path),
+            "--json",
+            "--rerun",
+            f"save:{rrd}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=REPO,
     )
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout)
@@ -47,9 +61,14 @@ def test_recording_of_paper_a_on_the_arm_moves_the_joints_to_the_target(tmp_path
 
     robot = load_robot("lwr4plus")
     entities = read_recording(rrd)
-    assert sorted(n for n in entities if n.startswith(JOINTS + "/")) == sorted(f"{JOINTS}/{j}" for j in robot.joint_names)
+    assert sorted(n for n in entities if n.startswith(JOINTS + "/")) == sorted(
+        f"{JOINTS}/{j}" for j in robot.joint_names
+    )
     ee = entities[EE]
-    ee_times, ee_points = np.array(ee.times), [np.asarray(p).reshape(3) for p in ee.components["Points3D:positions"]]
+    ee_times, ee_points = (
+        np.array(ee.times),
+        [np.asarray(p).reshape(3) for p in ee.components["Points3D:positions"]],
+    )
     order = np.argsort(ee_times)
     ee_times, ee_points = ee_times[order], np.array(ee_points)[order]
     assert len(ee_times) > 2000  # one sample every 20 ms over 58 s
@@ -69,7 +88,9 @@ def test_recording_of_paper_a_on_the_arm_moves_the_joints_to_the_target(tmp_path
         assert np.array_equal(times, ee_times)
     angles = np.array([a for _, a, _, _ in per_joint]).T  # (samples, 7) rad
     assert np.all(angles >= robot.lower - 1e-5) and np.all(angles <= robot.upper + 1e-5)
-    assert np.allclose(np.degrees(angles[0]), scene["robot"]["start_joints_deg"], atol=0.1)  # 1 ms after the start
+    assert np.allclose(
+        np.degrees(angles[0]), scene["robot"]["start_joints_deg"], atol=0.1
+    )  # 1 ms after the start
     assert np.ptp(angles, axis=0).max() > np.radians(20)  # the arm really moves
 
     # compose base -> link_7 -> tool from the recorded transforms: it must be the recorded end effector

@@ -1,0 +1,278 @@
+"""Perception benchmark: per-stage and total milliseconds per frame (cloud to fitted obstacles) on
+the synthetic paper scene and on the bundled real frames, fitting time per object, the fit quality
+against the synthetic ground truth, and the segmentation stage against Open3D DBSCAN on the same
+above-table points.
+
+    python -m pipeline.evaluation.bench_perception [--repeat 7] [--seconds S] [--dataset DIR] [--frames N] [--stride 1]
+                               [--dbscan-runs 1] [--no-dbscan]
+    ppc bench perception [--seconds S] [--dataset DIR]
+
+The machine is shared: every figure is a median (and a minimum) over passes, printed with the load
+average; the CPU-time row is this process's CPU time per frame (it equals the wall time when no
+library spins extra threads). A fit time "per object" is that object's median over the passes.
+Entry point for ``ppc bench perception``: :func:`main` (an argv list or the command's Namespace).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ppc_data import data_path
+
+SYNTHETIC = data_path("datasets", "synthetic-paper")
+REAL = data_path("datasets", "uois-tabletop")
+STAGES = ("cloud", "table", "segment", "fit", "track", "total")
+GOAL_FRAME_MS = 33.0  # >= 30 frames per second, cloud to fitted obstacles
+GOAL_OBJECT_MS = 5.0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pipeline.evaluation.bench_perception", description="perception speed and quality"
+    )
+    p.add_argument("--repeat", type=int, default=7, help="passes over each dataset (default 7)")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="instead of --repeat: passes for about this long per dataset",
+    )
+    p.add_argument(
+        "--dataset",
+        default=None,
+        help="measure only this dataset (default: the synthetic paper scene and the real frames)",
+    )
+    p.add_argument("--frames", type=int, default=None, help="frames per dataset at most")
+    p.add_argument("--stride", type=int, default=1, help="processing stride (default 1: every pixel)")
+    p.add_argument("--synthetic", type=Path, default=SYNTHETIC, help="synthetic dataset with ground truth")
+    p.add_argument("--real", type=Path, default=REAL, help="real dataset")
+    p.add_argument(
+        "--dbscan-runs",
+        type=int,
+        default=1,
+        help="timed Open3D DBSCAN runs per dataset (default 1; ~1 s each)",
+    )
+    p.add_argument("--no-dbscan", action="store_true", help="skip the Open3D DBSCAN comparison")
+    return p
+
+
+def options(argv: list[str] | argparse.Namespace | None) -> argparse.Namespace:
+    """The benchmark's options from an argv list, or from another command's Namespace (``ppc bench
+    perception`` passes ``target``, ``seconds``, ``dataset``): its attributes that are set override
+    the defaults, the others keep them."""
+    if not isinstance(argv, argparse.Namespace):
+        return build_parser().parse_args(argv)
+    args = build_parser().parse_args([])
+    for key, value in vars(argv).items():
+        if value is not None:
+            setattr(args, key.replace("-", "_"), value)
+    return args
+
+
+def load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+
+
+@dataclass
+class Run:
+    """Timings of a dataset over several passes."""
+
+    name: str
+    root: Path
+    frames: list[Any]
+    passes: int = 0
+    stages: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
+    cpu: list[float] = field(default_factory=list)
+    fit: dict[tuple[int, int], list[float]] = field(default_factory=dict)  # (frame, object) -> ms per pass
+    results: list[tuple[Any, Any, float]] = field(
+        default_factory=list
+    )  # first pass: frame, result, containment
+    load: str = ""
+
+    def median(self, stage: str) -> float:
+        return statistics.median(self.stages[stage])
+
+    def object_ms(self) -> list[float]:
+        """Each object's median fit time over the passes."""
+        return [statistics.median(v) for v in self.fit.values()]
+
+
+def run(name: str, root: Path, args: argparse.Namespace, config: Any) -> Run:
+    """Perceive every frame of ``root`` ``args.repeat`` times (or for ``args.seconds``)."""
+    from perception.frames import open_dataset
+    from perception.perceive import Perceiver, containment
+
+    frames = list(open_dataset(root).frames(limit=args.frames))
+    if not frames:
+        raise SystemExit(f"pipeline.evaluation.bench_perception: {root}: no readable frames")
+    out = Run(name, root, frames, load=load())
+    deadline = None if args.seconds is None else time.perf_counter() + float(args.seconds)
+    while True:
+        perceiver = Perceiver(config)
+        for frame in frames:
+            c0 = time.process_time()
+            r = perceiver.perceive(frame)
+            out.cpu.append((time.process_time() - c0) * 1e3)
+            for s in STAGES:
+                out.stages[s].append(r.timings.get(s, 0.0))
+            for k, ms in enumerate(r.stats["fit_ms"]):
+                out.fit.setdefault((frame.index, k), []).append(ms)
+            if out.passes == 0:
+                out.results.append((frame, r, containment(r)))  # outside the timed call
+        out.passes += 1
+        if deadline is None and out.passes >= max(1, args.repeat):
+            break
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
+    return out
+
+
+def report(r: Run, stride: int) -> None:
+    h, w = r.frames[0].depth.shape
+    print(
+        f"\n== {r.name}: {r.root}, {len(r.frames)} frames {w}x{h}, stride {stride}, {r.passes} passes, {r.load}"
+    )
+    print("   stage       median ms    min ms")
+    for s in STAGES:
+        print(f"   {s:<9} {r.median(s):>12.2f} {min(r.stages[s]):>9.2f}")
+    print(f"   cpu       {statistics.median(r.cpu):>12.2f} {min(r.cpu):>9.2f}   (process CPU time per frame)")
+    med = r.median("total")
+    print(
+        f"   -> {1000.0 / med:.1f} frames/s (median), {1000.0 / min(r.stages['total']):.1f} frames/s (best)"
+    )
+    per_object = r.object_ms()
+    if per_object:
+        samples = [ms for v in r.fit.values() for ms in v]
+        print(
+            f"   fit per object ({len(per_object)} objects, each its median over the passes): mean {statistics.mean(per_object):.2f} ms, "
+            f"worst {max(per_object):.2f} ms; worst single sample {max(samples):.2f} ms"
+        )
+    counts = [len(res.object_ids) for _, res, _ in r.results]
+    parts = [len(res.objects) for _, res, _ in r.results]
+    inside = [c for _, _, c in r.results]
+    print(
+        f"   objects per frame {counts}, superellipsoids {parts}; observed points inside their obstacles: min {min(inside):.4%}"
+    )
+    worst = max(per_object, default=0.0)
+    print(
+        f"   goal <= {GOAL_FRAME_MS:g} ms per frame: {'met' if med <= GOAL_FRAME_MS else 'NOT met'} (median {med:.1f} ms); "
+        f"fit <= {GOAL_OBJECT_MS:g} ms per object: {'met' if worst <= GOAL_OBJECT_MS else 'NOT met'} (worst object {worst:.2f} ms)"
+    )
+
+
+def quality(r: Run) -> None:
+    """Found/present, tightness and true-surface coverage against ``ground_truth.json``."""
+    import cv2
+
+    from perception.synthetic import evaluate, load_ground_truth
+
+    gt = load_ground_truth(r.root)
+    print(
+        "   ground truth (per frame): found/present, tightness (fitted/true volume), surface inside per object"
+    )
+    for frame, res, _ in r.results:
+        inst = cv2.imread(str(r.root / "instances" / f"{frame.name}.png"), cv2.IMREAD_UNCHANGED)
+        ev = evaluate(res, gt, inst)
+        per = ", ".join(f"{o['name']} {o['surface_inside']:.1%}" for o in ev["objects"])
+        print(
+            f"   {frame.name}: {ev.get('found')}/{ev['present']}, tightness {ev['tightness']:.2f}, observed inside "
+            f"{ev['observed_inside']:.2%}; {per}"
+        )
+
+
+def above_table(frame: Any, config: Any) -> tuple[Any, Any]:
+    """The segmentation stage's input of a frame: the above-table mask (grid) and the grid depth."""
+    from perception.cloud import grid_depth, valid_mask
+    from perception.perceive import _check_frame
+    from perception.segment import object_mask
+    from perception.table import find_table
+
+    intr, stride, scfg = frame.intrinsics, config.stride, config.segment
+    z = grid_depth(frame.depth, stride)
+    valid = valid_mask(z, config.min_depth, config.max_depth)
+    table = find_table(z, valid, intr, stride, _check_frame(frame), config.table)
+    mask, _ = object_mask(z, valid, intr, stride, table.plane.normal, table.plane.offset, scfg)
+    return mask, z
+
+
+def dbscan(r: Run, config: Any, runs: int) -> None:
+    """The segment stage and its grid labelling against Open3D DBSCAN on the same points (first frame)."""
+    import open3d as o3d
+
+    from perception.cloud import flat_points
+    from perception.segment import label_grid
+
+    frame = r.frames[0]
+    mask, z = above_table(frame, config)
+    pts = flat_points(z, np.flatnonzero(mask), frame.intrinsics, config.stride).astype(np.float64)
+    cfg = config.segment
+    grid = []
+    for _ in range(10):
+        t = time.perf_counter()
+        k_grid = label_grid(mask, z, cfg.jump_abs, cfg.jump_rel)[1]
+        grid.append((time.perf_counter() - t) * 1e3)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    db = []
+    for _ in range(max(1, runs)):
+        t = time.perf_counter()
+        k_db = int(np.asarray(pcd.cluster_dbscan(eps=0.01, min_points=10)).max() + 1)
+        db.append((time.perf_counter() - t) * 1e3)
+    t_grid, t_db = statistics.median(grid), min(db)
+    stage = [
+        s for k, s in enumerate(r.stages["segment"]) if k % len(r.frames) == 0
+    ]  # the same frame, every pass
+    t_stage = statistics.median(stage)
+    print(f"   segmentation of the {len(pts)} above-table points of {frame.name} ({load()}):")
+    print(f"     segment stage (median over passes)   {t_stage:9.2f} ms")
+    print(f"     grid labelling alone (numba, median) {t_grid:9.2f} ms, {k_grid} components")
+    print(f"     Open3D DBSCAN eps 1 cm, 10 points    {t_db:9.2f} ms, {k_db} clusters (best of {len(db)})")
+    print(
+        f"     -> the segment stage is {t_db / max(t_stage, 1e-6):.0f}x faster than DBSCAN (labelling alone {t_db / max(t_grid, 1e-6):.0f}x)"
+    )
+
+
+def main(argv: list[str] | argparse.Namespace | None = None) -> int:
+    """Run the benchmark and print the figures; returns 0."""
+    from perception.perceive import PerceptionConfig, warm_up
+    from perception.synthetic import paper_scene, write_dataset
+
+    args = options(argv)
+    warm_up()
+    config = replace(PerceptionConfig(), stride=max(1, int(args.stride)))
+    tmp = None
+    if args.dataset is not None:
+        targets = [("dataset", Path(args.dataset))]
+    else:
+        synthetic = Path(args.synthetic)
+        if not (synthetic / "ground_truth.json").exists():  # not bundled here: render it (a few seconds)
+            tmp = tempfile.TemporaryDirectory()
+            synthetic = write_dataset(Path(tmp.name) / "paper", paper_scene(), frames=3)
+        targets = [("synthetic paper scene", synthetic)]
+        if Path(args.real).exists():
+            targets.append(("real frames", Path(args.real)))
+    try:
+        for name, root in targets:
+            r = run(name, root, args, config)
+            report(r, config.stride)
+            if (root / "ground_truth.json").exists():
+                quality(r)
+            if not args.no_dbscan:
+                dbscan(r, config, args.dbscan_runs)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

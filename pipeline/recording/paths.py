@@ -1,0 +1,60 @@
+"""Rerun entity paths and timelines of a ppc recording: the one place that names them
+(docs/recording.md documents them; change both together)."""
+
+from __future__ import annotations
+
+import re
+
+WORLD = "world"  # robot base frame, metres, z up
+CAMERA = "world/camera"  # pose of the camera in the base frame (Transform3D)
+CAMERA_IMAGE = "world/camera/image"  # pinhole model
+RGB = "world/camera/image/rgb"
+DEPTH = "world/camera/image/depth"  # metres
+CLOUD = "world/cloud"  # points in the base frame, class id = segment (0 = table, -1 none)
+OBSTACLES = "world/obstacles"  # one child per obstacle id: OBSTACLES/<id> (table: OBSTACLES/table)
+ROBOT = "world/robot"  # the URDF; joint transforms under ROBOT/joints/<joint name>
+EE = "world/ee"  # current end-effector position
+EE_PATH = "world/ee_path"  # end-effector path so far
+TARGET = "world/target"
+SPEED = "plots/speed"  # end-effector speed, m/s
+CLEARANCE = "plots/clearance"  # one child per obstacle id: level h^(1/2m) - 1 of the end effector
+LATENCY = "plots/latency_ms"  # perception -> motion, milliseconds
+OBSTACLE_COUNT = "plots/obstacles"  # size of the obstacle set applied by the motion node
+STATUS = "status"  # TextLog: motion status on each change (moving, reached, holding, ...)
+SUMMARY = "summary"  # TextDocument: the run's JSON summary, logged at the end
+
+ENTITIES: dict[str, str] = {
+    "world": WORLD,
+    "camera": CAMERA,
+    "camera_image": CAMERA_IMAGE,
+    "rgb": RGB,
+    "depth": DEPTH,
+    "cloud": CLOUD,
+    "obstacles": OBSTACLES,
+    "robot": ROBOT,
+    "ee": EE,
+    "ee_path": EE_PATH,
+    "target": TARGET,
+    "speed": SPEED,
+    "clearance": CLEARANCE,
+    "latency": LATENCY,
+    "obstacle_count": OBSTACLE_COUNT,
+    "status": STATUS,
+    "summary": SUMMARY,
+}
+
+FRAME_TIMELINE = "frame"
+TIME_TIMELINE = "time"
+
+
+def child(parent: str, label: str) -> str:
+    """Entity path of a child named by a free-form label (an obstacle id), escaped as Rerun stores it,
+    e.g. ``child(OBSTACLES, "box 1") == "world/obstacles/box\\ 1"``."""
+    import rerun as rr
+
+    return f"{parent}/{rr.escape_entity_path_part(str(label))}"
+
+
+def path_parts(path: str) -> list[str]:
+    """The parts of an entity path, split at unescaped slashes."""
+    return re.split(r"(?<!\\)/", path)
