@@ -1,9 +1,9 @@
-"""The prescribed-performance (PPC) obstacle-avoidance signal (METHOD.md sections 2-3).
+"""The prescribed-performance (PPC) obstacle-avoidance signal (docs/method.md sections 2-3).
 
 This module is the readable, vectorised-numpy statement of the method: obstacles are stacked into
 arrays and every quantity is computed for all of them at once. The generator's hot loop runs the
 same equations compiled with numba (``motion.kernels``); the tests hold the two to each other and
-to the reference values of METHOD.md section 8.
+to the reference values of docs/method.md section 8.
 
 Per obstacle i, with d = |p - c|, f = h^(-1/(2m)), dl = f d (centre-to-surface distance along the
 ray through p), the clearance along the ray is ``gap = d - dl`` and the barrier keeps
@@ -18,7 +18,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motion.superellipsoid import Superellipsoid
+from motion.errors import GeneratorError, ShapeError
+from motion.superellipsoid import Superellipsoid, check_ranges, levels
+from motion.validation import (
+    COORD_MAX,
+    ETA_MAX,
+    ETA_MIN,
+    EXPONENT_MAX,
+    EXPONENT_MIN,
+    GAIN_MAX,
+    GAIN_MIN,
+    SEMI_AXIS_MAX,
+    SEMI_AXIS_MIN,
+    number,
+)
 
 
 @dataclass(frozen=True)
@@ -34,10 +47,67 @@ class Obstacle:
     eta: float = 0.1
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.gain) and self.gain > 0):
-            raise ValueError(f"obstacle {self.id!r}: gain must be a finite number > 0, got {self.gain!r}")
-        if not (np.isfinite(self.eta) and self.eta > 0):
-            raise ValueError(f"obstacle {self.id!r}: eta must be a finite number > 0, got {self.eta!r}")
+        # the valid ranges of motion.validation (the module doc there says why)
+        where = f"obstacle {self.id!r}"
+        number(f"{where}.gain", self.gain, GeneratorError, minimum=GAIN_MIN, maximum=GAIN_MAX)
+        number(f"{where}.eta", self.eta, GeneratorError, minimum=ETA_MIN, maximum=ETA_MAX)
+
+    def same_as(self, other: Obstacle) -> bool:
+        """Same shape and parameters (the id aside): an obstacle set's unchanged member."""
+        if self is other:
+            return True
+        sa, sb = self.shape, other.shape
+        # bytes comparisons: a set of 256 obstacles is compared member by member at 200 sets/s
+        return (
+            self.gain == other.gain
+            and self.eta == other.eta
+            and sa.exponent == sb.exponent
+            and sa.center.shape == sb.center.shape
+            and sa.center.tobytes() == sb.center.tobytes()
+            and sa.semi_axes.tobytes() == sb.semi_axes.tobytes()
+            and sa.rotation.tobytes() == sb.rotation.tobytes()
+        )
+
+
+def check_obstacles(
+    obstacles: Sequence[Obstacle], dim: int, points: Sequence[tuple[str, NDArray[np.float64]]]
+) -> None:
+    """GeneratorError naming the obstacle unless each has dimension ``dim``, lies within the
+    valid ranges (shapes built unchecked, ``Superellipsoid.trusted``, included) and leaves every
+    named point (name, (n,) position) strictly outside."""
+    if not obstacles:
+        return
+    for o in obstacles:
+        if o.shape.dim != dim or o.shape.semi_axes.shape != (dim,):
+            raise GeneratorError(f"obstacle {o.id!r}: has dimension {o.shape.dim}, the space has {dim}")
+    # the ranges of all at once; check_ranges names the field of the first one out of them
+    c = np.array([o.shape.center for o in obstacles])
+    a = np.array([o.shape.semi_axes for o in obstacles])
+    m = np.array([o.shape.exponent for o in obstacles])
+    ok = (np.abs(c) <= COORD_MAX).all(1) & ((a >= SEMI_AXIS_MIN) & (a <= SEMI_AXIS_MAX)).all(1)
+    ok &= (m >= EXPONENT_MIN) & (m <= EXPONENT_MAX)
+    for k in np.flatnonzero(~ok)[:1]:
+        try:
+            check_ranges(obstacles[k].shape, f"obstacle {obstacles[k].id!r}")
+        except ShapeError as exc:
+            raise GeneratorError(str(exc)) from exc
+    check_outside(obstacles, points)
+
+
+def check_outside(obstacles: Sequence[Obstacle], points: Sequence[tuple[str, NDArray[np.float64]]]) -> None:
+    """GeneratorError naming the first obstacle that contains a named point or has it on its
+    surface (level <= 1 + 1e-9), in one vectorised pass."""
+    if not obstacles:
+        return
+    lv = levels([o.shape for o in obstacles], np.stack([p for _, p in points]))
+    bad = np.argwhere(~(lv > 1.0 + 1e-9))
+    if len(bad):
+        k, j = bad[0]
+        what, point = points[j]
+        raise GeneratorError(
+            f"{what} {np.round(point, 4).tolist()} is inside or on obstacle {obstacles[k].id!r} "
+            f"(level {lv[k, j]:.4f} <= 1)"
+        )
 
 
 @dataclass(frozen=True)
@@ -56,7 +126,7 @@ class ObstacleArrays:
         k = len(obstacles)
         for o in obstacles:
             if o.shape.dim != dim:
-                raise ValueError(f"obstacle {o.id!r}: has dimension {o.shape.dim}, the space has {dim}")
+                raise GeneratorError(f"obstacle {o.id!r}: has dimension {o.shape.dim}, the space has {dim}")
         return cls(
             center=np.array([o.shape.center for o in obstacles], dtype=float).reshape(k, dim),
             semi_axes=np.array([o.shape.semi_axes for o in obstacles], dtype=float).reshape(k, dim),
@@ -101,7 +171,7 @@ class Barrier:
 
 
 def activate(obs: ObstacleArrays, p0: ArrayLike, target: ArrayLike) -> Barrier:
-    """Barrier constants for activation at p0 with target pT (METHOD.md section 3)."""
+    """Barrier constants for activation at p0 with target pT (docs/method.md section 3)."""
     g0 = geometry(obs, p0).gap
     gt = geometry(obs, target).gap
     return Barrier(rho=np.maximum(g0, gt) + obs.eta, gap_target=gt)

@@ -6,7 +6,13 @@ system while the point is farther than the reach tolerance from its target. Noth
 a motion that has not stalled, so a slow but progressing motion (the paper's scenes) is never
 touched.
 
-Escape, in order, each firing counted in ``Generator.escapes`` and logged as an ``escape`` event:
+The policy observes a read-only snapshot of the generator (:class:`Observation`: position,
+velocity, final and current target, obstacle shapes, dynamics, time) and returns actions
+(:class:`Retarget`: a sub-target or the final target with scaled gains and etas; :class:`Log`: an
+event) that the generator applies; it never touches the generator itself. Each ``escape`` event
+is one escape, counted in ``Generator.escapes``.
+
+Escape, in order:
 
 1. ``gains`` (the paper's suggestion), once per final target: raise every kh by 4x and eta by 2x
    and re-activate. This changes the potential's shape but not its symmetry: where start,
@@ -16,7 +22,7 @@ Escape, in order, each firing counted in ``Generator.escapes`` and logged as an 
    the roadmap comes at once, without waiting for a second full stall (stalls after it are
    watched for half the time).
 2. ``waypoints``: a sampled roadmap (free points around the point, the target and nearby
-   obstacles, straight edges checked exactly against every obstacle, see ``segments_free``)
+   obstacles, straight edges checked exactly against every obstacle, :mod:`motion.roadmap`)
    gives a polyline from the stalled point to the first point past every obstacle (the second
    condition of the paper's deactivation rule, ``past_all``). The generator pursues it: the
    sub-target is the farthest of a few path points within ``escape_lookahead`` ahead of the
@@ -55,31 +61,90 @@ with the escapes used up the final target is restored and the plain PPC dynamics
 
 from __future__ import annotations
 
-import heapq
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.superellipsoid import levels
+from motion.roadmap import past_all, plan_path, segments_free, sight_level, sight_levels
+from motion.superellipsoid import Superellipsoid
 
-if TYPE_CHECKING:
-    from motion.generator import Generator, GeneratorOptions
-
-# Free levels (h^(1/2m)) required of roadmap nodes and of straight edges and sight lines.
-NODE_LEVEL = 1.15
-EDGE_LEVEL = 1.03
 # Hard bound on the re-activations (sub-target or gain changes) of one pursuit before re-planning.
 SUBTARGETS_PER_PLAN = 100
+# How much the paper's gains step raises kh and eta.
+GAINS_STEP, ETA_STEP = 4.0, 2.0
 
 
-class EscapePlanner:
-    """Watches a :class:`~motion.generator.Generator` and steers it out of local minima."""
+class EscapeConfig(Protocol):
+    """The settings the policy reads (``motion.generator.GeneratorOptions`` has them)."""
 
-    def __init__(self, generator: Generator, options: GeneratorOptions) -> None:
-        self.gen = generator
-        self.options = options
-        self.rng = np.random.default_rng(options.seed)
+    @property
+    def max_escapes(self) -> int: ...
+    @property
+    def stall_time(self) -> float: ...
+    @property
+    def stall_ratio(self) -> float: ...
+    @property
+    def gains_watch(self) -> float: ...
+    @property
+    def escape_lookahead(self) -> float: ...
+    @property
+    def follow_gain_scale(self) -> float: ...
+    @property
+    def follow_timeout(self) -> float: ...
+    @property
+    def follow_progress(self) -> float: ...
+    @property
+    def reach_tolerance(self) -> float: ...
+    @property
+    def seed(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the policy sees of the generator: positions in the space's units, time in s,
+    the nominal dynamics' alpha (1/s) and beta (1/s^2)."""
+
+    time: float
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    final_target: NDArray[np.float64]
+    current_target: NDArray[np.float64]
+    shapes: tuple[Superellipsoid, ...]
+    alpha: float
+    beta: float
+
+
+@dataclass(frozen=True)
+class Retarget:
+    """Pursue ``target`` (None: the final target) with every obstacle's kh scaled by
+    ``gain_scale`` and eta by ``eta_scale`` (both > 0), re-activating every obstacle from the
+    current state."""
+
+    target: NDArray[np.float64] | None
+    gain_scale: float
+    eta_scale: float
+
+
+@dataclass(frozen=True)
+class Log:
+    """An event for the generator's log: ``kind`` "escape" (one escape), "waypoint" or "resume"."""
+
+    kind: str
+    fields: dict[str, Any] = field(default_factory=dict)
+
+
+Action = Retarget | Log
+
+
+class EscapePolicy:
+    """Watches a generator through :class:`Observation` snapshots and returns the actions that
+    steer it out of local minima (module doc)."""
+
+    def __init__(self, config: EscapeConfig) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(config.seed)
         self.reset()
 
     def reset(self) -> None:
@@ -90,157 +155,168 @@ class EscapePlanner:
         self._path: NDArray[np.float64] | None = None
         self._gains_tried = False
         self._gains_watch: tuple[float, float] | None = None  # (time since the gains step, distance then)
+        self._actions: list[Action] = []
 
     @property
     def escaping(self) -> bool:
         return self._path is not None
 
-    def update(self, elapsed: float) -> None:
-        """Called by the generator every few cycles with the simulated time elapsed (s)."""
+    def update(self, obs: Observation, elapsed: float) -> list[Action]:
+        """Called every few cycles with the simulated time elapsed (s); the actions to apply."""
+        self._obs = obs
+        self._actions = []
         if self._path is not None:
             self._follow(elapsed)
-            return
-        watch = self.options.stall_time
+            return self._actions
+        watch = self.config.stall_time
         if self._gains_tried:
             watch *= 0.5  # the motion has been trapped once already on the way to this target
         if self._gains_watch is not None and self._gains_failed(elapsed):
             self._escape()
-            return
-        if self._stalling(elapsed, watch):
+        elif self._stalling(elapsed, watch):
             self._escape()
+        return self._actions
+
+    # -- actions ----------------------------------------------------------------------------------
+    def _retarget(self, target: NDArray[np.float64] | None) -> None:
+        self._actions.append(
+            Retarget(None if target is None else target.copy(), self.gain_scale, self.eta_scale)
+        )
+
+    def _log(self, kind: str, **fields: Any) -> None:
+        self._actions.append(Log(kind, fields))
+
+    def _distance_to_goal(self) -> float:
+        return float(np.linalg.norm(self._obs.position - self._obs.final_target))
 
     def _gains_failed(self, elapsed: float) -> bool:
         """One look, ``gains_watch`` time constants (alpha/beta s) after the gains step: has the
         distance to the target shrunk by a tenth of what the nominal system would shrink it?"""
+        assert self._gains_watch is not None
         t, d0 = self._gains_watch
         t += elapsed
-        dyn = self.gen.dynamics
-        window = self.options.gains_watch * dyn.alpha / dyn.beta
+        window = self.config.gains_watch * self._obs.alpha / self._obs.beta
         if t < window:
             self._gains_watch = (t, d0)
             return False
         self._gains_watch = None
-        expected = d0 * (1.0 - np.exp(-self.options.gains_watch))
-        return self.gen.distance_to_target() > d0 - 0.1 * expected
+        expected = d0 * (1.0 - np.exp(-self.config.gains_watch))
+        return self._distance_to_goal() > d0 - 0.1 * expected
 
     # -- detection --------------------------------------------------------------------------------
     def _stalling(self, elapsed: float, watch: float) -> bool:
-        gen = self.gen
-        dist = float(np.linalg.norm(gen._p - gen._target))
-        nominal = gen.dynamics.beta / gen.dynamics.alpha * dist
+        obs = self._obs
+        dist = float(np.linalg.norm(obs.position - obs.current_target))
+        nominal = obs.beta / obs.alpha * dist
         slow = (
-            dist > max(self.options.reach_tolerance, 1e-3)
-            and float(np.linalg.norm(gen._v)) < self.options.stall_ratio * nominal
+            dist > max(self.config.reach_tolerance, 1e-3)
+            and float(np.linalg.norm(obs.velocity)) < self.config.stall_ratio * nominal
         )
         self._stalled_for = self._stalled_for + elapsed if slow else 0.0
         return self._stalled_for >= watch
 
     # -- strategies -------------------------------------------------------------------------------
     def _escape(self) -> None:
-        gen = self.gen
         self._stalled_for = 0.0
-        if self._fired >= self.options.max_escapes:
+        if self._fired >= self.config.max_escapes:
             return
-        gen.escapes += 1
         self._fired += 1
         if not self._gains_tried:
             self._gains_tried = True
-            self._gains_watch = (0.0, gen.distance_to_target())
-            self.gain_scale *= 4.0
-            self.eta_scale *= 2.0
-            gen._set_current_target(gen._final_target)
-            gen._log("escape", None, strategy="gains", gain_scale=self.gain_scale, eta_scale=self.eta_scale)
+            self._gains_watch = (0.0, self._distance_to_goal())
+            self.gain_scale *= GAINS_STEP
+            self.eta_scale *= ETA_STEP
+            self._retarget(None)
+            self._log("escape", strategy="gains", gain_scale=self.gain_scale, eta_scale=self.eta_scale)
             return
         self._start_pursuit()
 
     def _start_pursuit(self) -> bool:
         """Plan from the current point and pursue the plan; False when no path was found."""
-        gen = self.gen
-        path = self.plan()
+        obs = self._obs
+        path = self.plan(obs)
         if path is None:
-            gen._log("escape", None, strategy="waypoints", found=False)
+            self._log("escape", strategy="waypoints", found=False)
             return False
         self._path = path
         seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
-        self._lookahead = self.options.escape_lookahead * float(np.linalg.norm(gen._p - gen._final_target))
+        self._lookahead = self.config.escape_lookahead * self._distance_to_goal()
         self._s = 0.0  # arc length of the point's projection on the path
-        self._carrot = -np.inf  # arc length of the current sub-target
+        self._sub_target = -np.inf  # arc length of the current sub-target
         self._window_t, self._window_expect, self._window_s, self._held_for = 0.0, 0.0, 0.0, 0.0
         self._changes = 0  # re-activations of this pursuit
         self._stalled_for = 0.0
-        self.gain_scale = min(self.gain_scale, self.options.follow_gain_scale)
-        gen._log("escape", None, strategy="waypoints", found=True, waypoints=[w.tolist() for w in path[1:]])
-        self._advance_carrot(force=True)
+        self.gain_scale = min(self.gain_scale, self.config.follow_gain_scale)
+        self._log("escape", strategy="waypoints", found=True, waypoints=[w.tolist() for w in path[1:]])
+        self._advance_sub_target(force=True)
         return True
 
     def _follow(self, elapsed: float) -> None:
-        gen = self.gen
-        p = gen._p
-        goal = gen._final_target
-        shapes = [o.shape for o in gen._obstacles]
+        obs = self._obs
+        p, goal, shapes = obs.position, obs.final_target, obs.shapes
         self._s = self._project(p)
         # Handover: past every obstacle and in free sight of the target, or at the path's end.
         at_end = self._s >= self._cum[-1] - 0.25 * self._lookahead
         if at_end or (
             past_all(shapes, p[None, :], goal)[0]
-            and segments_free(shapes, p[None, :], goal[None, :], _sight_level(shapes, p))[0]
+            and segments_free(
+                shapes, p[None, :], goal[None, :], sight_levels(shapes, np.stack([p, goal])).min()
+            )[0]
         ):
             self._finish()
             return
         # Progress along the path against what the nominal system would make towards the
         # sub-target ((beta/alpha) |p - pT| per second), over windows of ``stall_time``.
-        dyn = gen.dynamics
         self._window_t += elapsed
-        self._window_expect += elapsed * dyn.beta / dyn.alpha * float(np.linalg.norm(p - gen._target))
-        if self._window_t >= self.options.stall_time:
-            if self._s - self._window_s < self.options.follow_progress * self._window_expect:
+        self._window_expect += elapsed * obs.beta / obs.alpha * float(np.linalg.norm(p - obs.current_target))
+        if self._window_t >= self.config.stall_time:
+            if self._s - self._window_s < self.config.follow_progress * self._window_expect:
                 self._held_for += self._window_t
                 # The obstacle terms hold the point (they pull it towards each obstacle's
                 # clearance at the sub-target): weaker terms, re-activated from here.
                 self._lower_gains()
                 self._changes += 1
-                gen._set_current_target(gen._target)
+                self._retarget(obs.current_target)
             else:
                 self._held_for = 0.0
             self._window_t, self._window_expect, self._window_s = 0.0, 0.0, self._s
-        if self._held_for >= self.options.follow_timeout or self._changes >= SUBTARGETS_PER_PLAN:
+        if self._held_for >= self.config.follow_timeout or self._changes >= SUBTARGETS_PER_PLAN:
             self._replan()
             return
-        if self._stalling(elapsed, 0.5 * self.options.stall_time):
+        if self._stalling(elapsed, 0.5 * self.config.stall_time):
             # An undesired equilibrium around this sub-target: move the sub-target on along the
             # path (sight not required), as one passes a waypoint, with weaker terms.
             self._stalled_for = 0.0
             self._lower_gains()
-            self._set_carrot(min(self._carrot + self._lookahead, self._cum[-1]))
+            self._set_sub_target(min(self._sub_target + self._lookahead, self._cum[-1]))
             return
-        self._advance_carrot()
+        self._advance_sub_target()
 
     def _replan(self) -> None:
         """A new plan from the current point (one more escape), or the final target when the
         escapes are used up."""
-        if self._fired < self.options.max_escapes:
-            self.gen.escapes += 1
+        if self._fired < self.config.max_escapes:
             self._fired += 1
             if self._start_pursuit():
                 return
         self._finish()
 
     def _lower_gains(self) -> None:
-        self.gain_scale = max(0.5 * self.gain_scale, self.options.follow_gain_scale / 64.0)
+        self.gain_scale = max(0.5 * self.gain_scale, self.config.follow_gain_scale / 64.0)
 
     def _finish(self) -> None:
-        gen = self.gen
         # The gains step failed already (else no roadmap): the scene's own gains from here.
         self.gain_scale, self.eta_scale = 1.0, 1.0
         self._path = None
         self._stalled_for = 0.0
-        gen._set_current_target(gen._final_target)
-        gen._log("resume", None)
+        self._retarget(None)
+        self._log("resume")
 
     def _project(self, p: NDArray[np.float64]) -> float:
         """Arc length of p's nearest point on the path, searched only a little ahead of the last
         projection (a path that turns back near itself must not be short-cut through a wall)."""
+        assert self._path is not None
         a, b = self._path[:-1], self._path[1:]
         d = b - a
         t = np.clip(
@@ -255,178 +331,44 @@ class EscapePlanner:
         return max(self._s, float(s[k]))
 
     def _point_at(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        assert self._path is not None
         k = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._path) - 2)
         seg = self._cum[k + 1] - self._cum[k]
         t = np.clip((s - self._cum[k]) / np.maximum(seg, 1e-18), 0.0, 1.0)
         return self._path[k] + t[:, None] * (self._path[k + 1] - self._path[k])
 
-    def _advance_carrot(self, force: bool = False) -> None:
+    def _advance_sub_target(self, force: bool = False) -> None:
         """Move the sub-target to the farthest point within the lookahead, among a few along the
         path and the path's corners, whose straight segment from the point is free."""
-        gen = self.gen
         L = self._lookahead
-        if not force and min(self._s + L, self._cum[-1]) < self._carrot + 0.25 * L:
+        if not force and min(self._s + L, self._cum[-1]) < self._sub_target + 0.25 * L:
             return
         ahead = np.minimum(self._s + L * np.array([1.0, 0.75, 0.5, 0.25, 0.0]), self._cum[-1])
         corners = self._cum[(self._cum > self._s) & (self._cum < self._s + L)]
         cand = np.unique(np.concatenate([ahead, corners]))[::-1]
         pts = self._point_at(cand)
-        shapes = [o.shape for o in gen._obstacles]
-        ok = segments_free(shapes, np.repeat(gen._p[None, :], len(pts), 0), pts, _sight_level(shapes, gen._p))
+        p, shapes = self._obs.position, self._obs.shapes
+        level = np.minimum(sight_level(shapes, p), sight_levels(shapes, pts))
+        ok = segments_free(shapes, np.repeat(p[None, :], len(pts), 0), pts, level)
         if not ok.any() and not force:
             # The point was pushed off the path, behind an obstacle: a new plan from here.
             self._replan()
             return
         k = int(np.argmax(ok)) if ok.any() else len(cand) - 1
         # Each move advances by a quarter lookahead or onto a later corner: a bounded number.
-        step = cand[k] >= self._carrot + 0.25 * L or (cand[k] > self._carrot and cand[k] in corners)
+        step = cand[k] >= self._sub_target + 0.25 * L or (cand[k] > self._sub_target and cand[k] in corners)
         if force or step:
-            self._set_carrot(float(cand[k]))
+            self._set_sub_target(float(cand[k]))
 
-    def _set_carrot(self, s: float) -> None:
-        self._carrot = s
+    def _set_sub_target(self, s: float) -> None:
+        self._sub_target = s
         self._changes += 1
         point = self._point_at(np.array([s]))[0]
-        self.gen._set_current_target(point)
-        self.gen._log("waypoint", None, target=point.tolist())
+        self._retarget(point)
+        self._log("waypoint", target=point.tolist())
 
     # -- roadmap ----------------------------------------------------------------------------------
-    def plan(self, samples: int = 400, neighbours: int = 12) -> NDArray[np.float64] | None:
-        """Polyline (k, n) from the current point to a point past every obstacle (or the final
-        target) along a shortest free roadmap path, or None when the roadmap does not connect."""
-        gen = self.gen
-        start, goal = gen._p.copy(), gen._final_target.copy()
-        shapes = [o.shape for o in gen._obstacles]
-        if not shapes:
-            return None
-        lo = np.minimum(start, goal)
-        hi = np.maximum(start, goal)
-        reach = np.linalg.norm(goal - start) + 0.1
-        for s in shapes:
-            extent = float(np.max(s.semi_axes))
-            if np.linalg.norm(s.center - start) < reach + extent:
-                # Obstacles huge compared with the motion (a table slab) only bound the box.
-                extent = min(extent, reach)
-                lo = np.minimum(lo, s.center - extent)
-                hi = np.maximum(hi, s.center + extent)
-        margin = 0.25 * (hi - lo) + 0.05
-        lo, hi = lo - margin, hi + margin
-        pts = self.rng.uniform(lo, hi, size=(samples, gen.dim))
-        pts = pts[_free(shapes, pts, NODE_LEVEL)]
-        nodes = np.vstack([start, goal, pts])
-        n = len(nodes)
-        dist = np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=-1)
-        order = np.argsort(dist, axis=1)[:, 1 : neighbours + 1]
-        pairs = {(min(i, j), max(i, j)) for i in range(n) for j in order[i]}
-        pairs |= {(0, 1)}
-        pairs = np.array(sorted(pairs))
-        level = np.where(pairs[:, 0] == 0, _sight_level(shapes, start), EDGE_LEVEL)
-        ok = segments_free(shapes, nodes[pairs[:, 0]], nodes[pairs[:, 1]], level)
-        edges = pairs[ok]
-        path = _dijkstra(n, edges, dist, 0, 1)
-        if path is None:
-            return None
-        # Hand back to the final target only once past every obstacle (the second condition of
-        # the paper's deactivation rule holds for all of them): from such a point the potential
-        # has no reason to pull the motion back into the trap.
-        past = past_all(shapes, nodes[path], goal)
-        cut = int(np.flatnonzero(past)[0]) if past.any() else len(path) - 1
-        keep = _shortcut(shapes, nodes, path[: cut + 1], _sight_level(shapes, start))
-        return nodes[keep]
-
-
-def past_all(shapes, points: NDArray[np.float64], goal: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """|p - pT| < |f_i(p)(p - c_i) + c_i - pT| for every obstacle i, for each point (k, n)."""
-    if not shapes:
-        return np.ones(len(points), dtype=bool)
-    centers = np.stack([s.center for s in shapes])[:, None, :]
-    surface = centers + (points[None, :, :] - centers) / levels(shapes, points)[:, :, None]
-    return np.all(np.linalg.norm(points - goal, axis=1) < np.linalg.norm(surface - goal, axis=2), axis=0)
-
-
-def _sight_level(shapes, p: NDArray[np.float64]) -> float:
-    """Free level asked of straight segments from the current point: EDGE_LEVEL, relaxed to
-    halfway between the surface and the point when the point itself is closer than that (a
-    segment from it cannot have more clearance than its start)."""
-    here = float(levels(shapes, p[None, :]).min()) if shapes else np.inf
-    return min(EDGE_LEVEL, 1.0 + 0.5 * (here - 1.0))
-
-
-def _free(shapes, points: NDArray[np.float64], level: float) -> NDArray[np.bool_]:
-    return np.all(levels(shapes, points) > level, axis=0)
-
-
-def segments_free(shapes, a: NDArray[np.float64], b: NDArray[np.float64], level) -> NDArray[np.bool_]:
-    """True for segments a[i]-b[i] whose minimum level over every shape exceeds ``level``
-    (a scalar or one per segment).
-
-    The level of a superellipsoid (m >= 1) is a convex function of position, hence convex along
-    a segment, so a ternary search finds its exact minimum; sampling would miss thin walls. A
-    shape lies within the ball of radius |semi-axes| around its centre (each |r_i| <= 1 inside),
-    so only segments passing that ball grown by ``level`` are searched."""
-    ok = np.ones(len(a), dtype=bool)
-    level = np.broadcast_to(np.asarray(level, dtype=float), (len(a),))
-    d = b - a
-    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
-    for s in shapes:
-        t = np.clip(np.einsum("ij,ij->i", s.center - a, d) / dd, 0.0, 1.0)
-        near = np.linalg.norm(a + t[:, None] * d - s.center, axis=1) <= level * float(
-            np.linalg.norm(s.semi_axes)
-        )
-        idx = np.flatnonzero(near & ok)
-        if not len(idx):
-            continue
-        ai, di = a[idx], d[idx]
-        lo, hi = np.zeros(len(idx)), np.ones(len(idx))
-        for _ in range(40):  # (2/3)^40 ~ 1e-7 of the segment
-            t1, t2 = lo + (hi - lo) / 3.0, hi - (hi - lo) / 3.0
-            lower = s.level(ai + t1[:, None] * di) < s.level(ai + t2[:, None] * di)
-            hi = np.where(lower, t2, hi)
-            lo = np.where(lower, lo, t1)
-        ok[idx] = s.level(ai + (0.5 * (lo + hi))[:, None] * di) > level[idx]
-    return ok
-
-
-def _shortcut(shapes, nodes: NDArray[np.float64], path: list[int], start_level: float) -> list[int]:
-    """Greedy shortcutting: from each kept node jump to the farthest later node in free sight
-    (``start_level`` is the free level asked of segments from the first node)."""
-    out = [path[0]]
-    i = 0
-    while i < len(path) - 1:
-        later = np.array(path[i + 1 :])
-        level = start_level if i == 0 else EDGE_LEVEL
-        ok = segments_free(shapes, np.repeat(nodes[path[i]][None, :], len(later), 0), nodes[later], level)
-        j = i + 1 + int(np.flatnonzero(ok)[-1]) if ok.any() else i + 1
-        out.append(path[j])
-        i = j
-    return out
-
-
-def _dijkstra(
-    n: int, edges: NDArray[np.int64], dist: NDArray[np.float64], src: int, dst: int
-) -> list[int] | None:
-    adj: list[list[int]] = [[] for _ in range(n)]
-    for i, j in edges:
-        adj[i].append(j)
-        adj[j].append(i)
-    best = np.full(n, np.inf)
-    prev = np.full(n, -1)
-    best[src] = 0.0
-    heap = [(0.0, src)]
-    while heap:
-        c, i = heapq.heappop(heap)
-        if i == dst:
-            break
-        if c > best[i]:
-            continue
-        for j in adj[i]:
-            nc = c + dist[i, j]
-            if nc < best[j]:
-                best[j], prev[j] = nc, i
-                heapq.heappush(heap, (nc, j))
-    if not np.isfinite(best[dst]):
-        return None
-    path = [dst]
-    while path[-1] != src:
-        path.append(int(prev[path[-1]]))
-    return path[::-1]
+    def plan(self, obs: Observation, samples: int = 400, neighbours: int = 12) -> NDArray[np.float64] | None:
+        """Polyline (k, n) from the observed point to a point past every obstacle (or the final
+        target) along a shortest free roadmap path (:func:`motion.roadmap.plan_path`), or None."""
+        return plan_path(obs.shapes, obs.position, obs.final_target, self.rng, samples, neighbours)

@@ -1,6 +1,6 @@
 """The PPC motion generator: second-order dynamical system + avoidance signal + events.
 
-    p' = v,   v' = -alpha v - beta (p - pT) + u_h(p)          (METHOD.md section 1)
+    p' = v,   v' = -alpha v - beta (p - pT) + u_h(p)          (docs/method.md section 1)
 
 One :class:`Generator` per motion. ``step()`` advances one control cycle of ``dt`` seconds;
 ``run(n)`` advances many in one compiled call. Positions are in the space's units (metres in the
@@ -14,106 +14,49 @@ current state, exactly as the paper does at the start of a motion:
 - the target changes: every obstacle is re-activated;
 - obstacles left behind are deactivated by the paper's rule (or faded), and re-activated if the
   motion comes back towards them;
-- a local minimum (the motion stalls away from the target) is escaped, see :mod:`motion.escape`.
+- a local minimum (the motion stalls away from the target) is escaped: the policy of
+  :mod:`motion.escape` observes a snapshot of the state and returns actions (a sub-target or the
+  final target with scaled gains, an event) that the generator applies, each a target or gain
+  change followed by re-activation from the current state.
+
+Every path that moves a point (``step``, ``run``: the motion node, ``ppc simulate``, the arm runs)
+goes through one integrator, :func:`motion.kernels.advance`, which certifies each segment outside
+every obstacle whatever dt and the speed, and bounds speed and acceleration (motion.options).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motion import kernels
-from motion.avoidance import Barrier, Obstacle, ObstacleArrays, geometry, transformed_error
+from motion.avoidance import (
+    Barrier,
+    Obstacle,
+    ObstacleArrays,
+    check_obstacles,
+    check_outside,
+    geometry,
+    transformed_error,
+)
 from motion.errors import GeneratorError
-from motion.escape import EscapePlanner
+from motion.escape import Action, EscapePolicy, Log, Observation, Retarget
+from motion.options import DEACTIVATION_MODES, Dynamics, GeneratorOptions
 from motion.superellipsoid import levels as shape_levels
+from motion.validation import DIM_MAX, fail, number, point, vector
 
-
-@dataclass(frozen=True)
-class Dynamics:
-    """Damping ``alpha`` (1/s) and stiffness ``beta`` (1/s^2) of the nominal system."""
-
-    alpha: float = 8.5
-    beta: float = 1.0
-
-
-@dataclass(frozen=True)
-class GeneratorOptions:
-    """Behaviour switches; defaults are the product's.
-
-    deactivation: "rule" (the paper's), "fade" (the term decays with ``fade_time`` while the rule
-    holds) or "off". reactivate_gap: an inactive obstacle approached closer than this (ray
-    clearance, space units) is re-activated. max_halvings: how finely a cycle may be subdivided
-    before the step is refused (velocity zeroed, position kept).
-
-    escape: detect and escape local minima (:mod:`motion.escape` has the strategy, its safety and
-    its bounds), at most ``max_escapes`` times per final target. A stall is a speed below
-    ``stall_ratio`` times the nominal approach speed (beta/alpha)|p - pT| for ``stall_time`` s.
-    gains_watch: how long after the paper's gains step (in time constants alpha/beta) its
-    progress is judged. escape_lookahead: how far the pursued sub-target runs ahead on the
-    roadmap path, as a fraction of the distance from the stall to the target. follow_gain_scale
-    (> 0): obstacle gains while pursuing, as a fraction of their own. follow_progress: progress
-    along the path, as a fraction of the nominal system's, under which the gains are lowered;
-    follow_timeout: seconds of such held progress before re-planning. seed: the roadmap's.
-    """
-
-    deactivation: str = "rule"
-    fade_time: float = 0.5
-    reactivate_gap: float = 0.02
-    escape: bool = True
-    max_escapes: int = 12
-    stall_time: float = 1.0
-    stall_ratio: float = 0.05
-    gains_watch: float = 0.5
-    escape_lookahead: float = 0.3
-    follow_gain_scale: float = 0.25
-    follow_timeout: float = 4.0
-    follow_progress: float = 0.25
-    reach_tolerance: float = 0.005
-    max_halvings: int = 16
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.deactivation not in ("rule", "fade", "off"):
-            raise ValueError(f"deactivation: expected 'rule', 'fade' or 'off', got {self.deactivation!r}")
-        for name in (
-            "stall_time",
-            "stall_ratio",
-            "gains_watch",
-            "escape_lookahead",
-            "follow_gain_scale",
-            "follow_timeout",
-            "follow_progress",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be a finite number > 0, got {value!r}")
-        if self.max_escapes < 0:
-            raise ValueError(f"max_escapes: must be >= 0, got {self.max_escapes!r}")
-
-
-_DEACTIVATION = {"off": 0, "rule": 1, "fade": 2}
+DEFAULT_DYNAMICS, DEFAULT_OPTIONS = Dynamics(), GeneratorOptions()
 # how many cycles pass between two looks of the local-minimum watcher
 ESCAPE_CHECK_EVERY = 50
-
-
-def _vector(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
-    arr = np.array(value, dtype=float).reshape(-1)
-    if n is not None and arr.size != n:
-        raise GeneratorError(f"{name}: expected {n} values, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise GeneratorError(f"{name}: contains NaN or infinity")
-    return arr
 
 
 class Generator:
     """PPC generator for a point in R^n (task space or configuration space)."""
 
     method = "ppc"
+    _par: NDArray[np.float64]  # per-obstacle parameter table, columns kernels.PAR_*
 
     def __init__(
         self,
@@ -121,50 +64,54 @@ class Generator:
         target: ArrayLike,
         obstacles: Sequence[Obstacle] = (),
         *,
-        dynamics: Dynamics = Dynamics(),
-        options: GeneratorOptions = GeneratorOptions(),
+        dynamics: Dynamics = DEFAULT_DYNAMICS,
+        options: GeneratorOptions = DEFAULT_OPTIONS,
         dt: float = 0.001,
         time: float = 0.0,
     ) -> None:
-        if not (math.isfinite(dt) and dt > 0):
-            raise GeneratorError(f"dt: must be > 0, got {dt!r}")
+        number("dt", dt, GeneratorError, positive=True)
+        number("dynamics.alpha", dynamics.alpha, GeneratorError, positive=True)
+        number("dynamics.beta", dynamics.beta, GeneratorError, positive=True)
         self.dynamics = dynamics
         self.options = options
         self.dt = float(dt)
         self.time = float(time)
-        p = _vector("start", start)
+        p = point("start", start, GeneratorError)
         self.dim = p.size
+        if self.dim > DIM_MAX:
+            fail(GeneratorError, "start", f"expected at most {DIM_MAX} numbers, got {self.dim}", "length")
         # p, v, current target, cached avoidance signal (see motion.kernels for the layout)
         self._state = np.zeros((4, self.dim))
         self._p, self._v, self._target, self._u = self._state
         self._p[:] = p
-        self._final_target = _vector("target", target, self.dim)
+        self._final_target = point("target", target, GeneratorError, self.dim)
         self._target[:] = self._final_target
         self._row_p = np.empty((1, self.dim))
         self._row_v = np.empty((1, self.dim))
         self._since_check = 0
-        self._cfg = np.array(
-            [
-                dynamics.alpha,
-                dynamics.beta,
-                self.dt,
-                _DEACTIVATION[options.deactivation],
-                1.0 / options.fade_time,
-                options.reactivate_gap,
-                options.max_halvings,
-            ]
+        self._cfg = kernels.config(
+            alpha=dynamics.alpha,
+            beta=dynamics.beta,
+            dt=self.dt,
+            mode=DEACTIVATION_MODES[options.deactivation],
+            fade_rate=1.0 / options.fade_time,
+            reactivate_gap=options.reactivate_gap,
+            max_halvings=options.max_halvings,
+            max_speed=options.max_speed,
+            max_accel=options.max_acceleration,
         )
         self._obstacles: list[Obstacle] = []
         self._counters = np.zeros(4, dtype=np.int64)
         self.events: list[dict] = []
-        self.escapes = 0
-        self._escape = EscapePlanner(self, options) if options.escape else None
+        self._escapes = 0
+        # obstacle gains and etas while an escape pursues a sub-target (scaled by the policy)
+        self._gain_scale, self._eta_scale = 1.0, 1.0
+        self._here = np.zeros((0, self.dim + kernels.HERE_GRAD))
+        self._escape = EscapePolicy(options) if options.escape else None
         ids = [o.id for o in obstacles]
         if len(set(ids)) != len(ids):
             raise GeneratorError(f"obstacle ids must be unique, got {ids}")
-        for o in obstacles:
-            self._check_outside(o, self._p, "start")
-            self._check_outside(o, self._final_target, "target")
+        check_obstacles(obstacles, self.dim, (("start", self._p), ("target", self._final_target)))
         self._obstacles = list(obstacles)
         self._rebuild()
         self._min_level = np.full(len(self._obstacles), np.inf)
@@ -197,6 +144,29 @@ class Generator:
         return {o.id: bool(a > 0.5) for o, a in zip(self._obstacles, self._active)}
 
     @property
+    def escapes(self) -> int:
+        """Escapes fired so far (each logged as an ``escape`` event)."""
+        return self._escapes
+
+    @property
+    def gains(self) -> dict[str, float]:
+        """The kh each obstacle's term uses now (its own, or scaled during an escape)."""
+        return {o.id: float(g) for o, g in zip(self._obstacles, self._gain)}
+
+    def observation(self) -> Observation:
+        """A read-only snapshot of the state for :class:`motion.escape.EscapePolicy`."""
+        return Observation(
+            time=self.time,
+            position=self._p.copy(),
+            velocity=self._v.copy(),
+            final_target=self._final_target.copy(),
+            current_target=self._target.copy(),
+            shapes=tuple(o.shape for o in self._obstacles),
+            alpha=self.dynamics.alpha,
+            beta=self.dynamics.beta,
+        )
+
+    @property
     def counters(self) -> dict[str, int]:
         """Rejected sub-steps, refused steps, deactivations and re-activations so far."""
         c = self._counters
@@ -227,12 +197,23 @@ class Generator:
         return {o.id: float(v) for o, v in zip(self._obstacles, self._min_level)}
 
     def set_state(self, position: ArrayLike, velocity: ArrayLike | None = None) -> None:
-        """Continue from a measured state (e.g. the robot's actual end effector)."""
-        p = _vector("position", position, self.dim)
-        for o in self._obstacles:
-            self._check_outside(o, p, "position")
+        """Continue from a measured state (e.g. the robot's actual end effector); a velocity
+        faster than ``max_speed`` is scaled down to it."""
+        p = point("position", position, GeneratorError, self.dim)
+        check_outside(self._obstacles, (("position", p),))
+        v = np.zeros(self.dim)
+        if velocity is not None:
+            v = vector(
+                "velocity",
+                velocity.reshape(-1) if isinstance(velocity, np.ndarray) else velocity,
+                GeneratorError,
+                self.dim,
+            )
+        speed = float(np.linalg.norm(v))
+        if speed > self.options.max_speed:
+            v *= self.options.max_speed / speed
         self._p[:] = p
-        self._v[:] = 0.0 if velocity is None else _vector("velocity", velocity, self.dim)
+        self._v[:] = v
         if not self._refresh():
             self._activate(np.arange(len(self._obstacles)))
 
@@ -241,8 +222,7 @@ class Generator:
         """An obstacle appears: activated with the current position as p0."""
         if any(o.id == obstacle.id for o in self._obstacles):
             raise GeneratorError(f"obstacle {obstacle.id!r}: already present")
-        self._check_outside(obstacle, self._p, "current position")
-        self._check_outside(obstacle, self._final_target, "target")
+        check_obstacles([obstacle], self.dim, self._here_and_target())
         self._obstacles.append(obstacle)
         self._min_level = np.append(self._min_level, np.inf)
         self._rebuild(keep=len(self._obstacles) - 1)
@@ -260,8 +240,7 @@ class Generator:
     def update_obstacle(self, obstacle: Obstacle) -> None:
         """An obstacle moved (or changed shape): replaced and re-activated from the current state."""
         idx = self._index(obstacle.id)
-        self._check_outside(obstacle, self._p, "current position")
-        self._check_outside(obstacle, self._final_target, "target")
+        check_obstacles([obstacle], self.dim, self._here_and_target())
         self._obstacles[idx] = obstacle
         self._rebuild(keep=idx)
         self._log("move", obstacle.id)
@@ -276,10 +255,8 @@ class Generator:
         old = {o.id: o for o in self._obstacles}
         added = [i for i in new if i not in old]
         removed = [i for i in old if i not in new]
-        moved = [i for i in new if i in old and not _same_obstacle(old[i], new[i])]
-        for i in added + moved:
-            self._check_outside(new[i], self._p, "current position")
-            self._check_outside(new[i], self._final_target, "target")
+        moved = [i for i in new if i in old and not old[i].same_as(new[i])]
+        check_obstacles([new[i] for i in added + moved], self.dim, self._here_and_target())
         if not (added or removed or moved):
             return {"added": [], "removed": [], "moved": []}
         keep = [k for k, o in enumerate(self._obstacles) if o.id in new]
@@ -298,12 +275,12 @@ class Generator:
 
     def set_target(self, target: ArrayLike) -> None:
         """The target changes: every obstacle is re-activated with the current state."""
-        t = _vector("target", target, self.dim)
-        for o in self._obstacles:
-            self._check_outside(o, t, "target")
+        t = point("target", target, GeneratorError, self.dim)
+        check_outside(self._obstacles, (("target", t),))
         self._final_target = t
         if self._escape is not None:
             self._escape.reset()
+        self._gain_scale, self._eta_scale = 1.0, 1.0
         self._set_current_target(t)
         self._log("target", None, target=t.tolist())
 
@@ -315,25 +292,20 @@ class Generator:
     # -- stepping -------------------------------------------------------------------------------
     def step(self) -> None:
         """Advance one control cycle of ``dt`` seconds."""
-        kernels.advance(
-            self._state,
-            self._arr.center,
-            self._arr.semi_axes,
-            self._arr.rotation,
-            self._par,
-            self._cfg,
-            1,
-            self._row_p,
-            self._row_v,
-            self._min_level,
-            self._counters,
-        )
+        # _advance inlined: this is the 1 kHz call, a Python frame is a tenth of its cost
+        kernels.advance(*self._kernel_args, 1, self._row_p, self._row_v, self._min_level, self._counters)
         self.time += self.dt
         if self._escape is not None:
             self._since_check += 1
             if self._since_check >= ESCAPE_CHECK_EVERY:
-                self._escape.update(self._since_check * self.dt)
+                self._apply(self._escape.update(self.observation(), self._since_check * self.dt))
                 self._since_check = 0
+
+    def _advance(self, n: int, out_p: NDArray[np.float64], out_v: NDArray[np.float64]) -> None:
+        """n cycles through the one integrator, :func:`motion.kernels.advance` (its arrays are
+        bound once per event in ``_refresh``: a 1 kHz step costs microseconds)."""
+        kernels.advance(*self._kernel_args, n, out_p, out_v, self._min_level, self._counters)
+        self.time += n * self.dt
 
     def run(self, n_steps: int, record: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Advance ``n_steps`` cycles; returns the positions and velocities after each cycle
@@ -350,25 +322,12 @@ class Generator:
             )
             dest_p = out_p[done : done + chunk] if record else out_p
             dest_v = out_v[done : done + chunk] if record else out_v
-            kernels.advance(
-                self._state,
-                self._arr.center,
-                self._arr.semi_axes,
-                self._arr.rotation,
-                self._par,
-                self._cfg,
-                chunk,
-                dest_p,
-                dest_v,
-                self._min_level,
-                self._counters,
-            )
-            self.time += chunk * self.dt
+            self._advance(chunk, dest_p, dest_v)
             done += chunk
             if self._escape is not None:
                 self._since_check += chunk
                 if self._since_check >= ESCAPE_CHECK_EVERY:
-                    self._escape.update(self._since_check * self.dt)
+                    self._apply(self._escape.update(self.observation(), self._since_check * self.dt))
                     self._since_check = 0
         if not record:
             return out_p[:0], out_v[:0]
@@ -376,7 +335,7 @@ class Generator:
 
     def signal(self, position: ArrayLike | None = None) -> NDArray[np.float64]:
         """Avoidance signal u_h (n,) of the active obstacles at a position (default: current)."""
-        p = self._p if position is None else _vector("position", position, self.dim)
+        p = self._p if position is None else point("position", position, GeneratorError, self.dim)
         u = np.zeros(self.dim)
         kernels.signal_at(p, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par, u)
         return u
@@ -397,16 +356,8 @@ class Generator:
                 return i
         raise GeneratorError(f"obstacle {obstacle_id!r}: not present")
 
-    def _check_outside(self, obstacle: Obstacle, point: NDArray[np.float64], what: str) -> None:
-        if obstacle.shape.dim != self.dim:
-            raise GeneratorError(
-                f"obstacle {obstacle.id!r}: has dimension {obstacle.shape.dim}, the space has {self.dim}"
-            )
-        level = float(obstacle.shape.level(point))
-        if not level > 1.0 + 1e-9:
-            raise GeneratorError(
-                f"{what} {np.round(point, 4).tolist()} is inside or on obstacle {obstacle.id!r} (level {level:.4f} <= 1)"
-            )
+    def _here_and_target(self) -> tuple[tuple[str, NDArray[np.float64]], ...]:
+        return (("current position", self._p), ("target", self._final_target))
 
     def _rebuild(self, keep: int | None = None, removed: int | None = None) -> None:
         """Restack the obstacle arrays after a change of the set; activation of the others is kept,
@@ -446,8 +397,7 @@ class Generator:
 
     def _activate(self, idx: NDArray[np.int64]) -> None:
         """(Re-)activate obstacles idx with p0 = current position and the current target."""
-        gain_scale = self._escape.gain_scale if self._escape else 1.0
-        eta_scale = self._escape.eta_scale if self._escape else 1.0
+        gain_scale, eta_scale = self._gain_scale, self._eta_scale
         if len(idx):
             gap0 = geometry(self._arr, self._p).gap[idx]
             gap_t = geometry(self._arr, self._target).gap[idx]
@@ -461,9 +411,32 @@ class Generator:
 
     def _refresh(self) -> bool:
         """Recompute the cached signal after an event; False if the state is not admissible."""
+        if len(self._here) != len(self._obstacles):
+            self._here = np.zeros((len(self._obstacles), self.dim + kernels.HERE_GRAD))
+        a = self._arr
+        self._kernel_args = (self._state, a.center, a.semi_axes, a.rotation, self._par, self._here, self._cfg)
         return bool(
-            kernels.refresh(self._state, self._arr.center, self._arr.semi_axes, self._arr.rotation, self._par)
+            kernels.refresh(
+                self._state,
+                self._arr.center,
+                self._arr.semi_axes,
+                self._arr.rotation,
+                self._par,
+                self._here,
+                self.options.max_acceleration,
+            )
         )
+
+    def _apply(self, actions: list[Action]) -> None:
+        """Apply the escape policy's actions in order."""
+        for action in actions:
+            if isinstance(action, Retarget):
+                self._gain_scale, self._eta_scale = action.gain_scale, action.eta_scale
+                self._set_current_target(self._final_target if action.target is None else action.target)
+            elif isinstance(action, Log):
+                if action.kind == "escape":
+                    self._escapes += 1
+                self._log(action.kind, None, **action.fields)
 
     def _record_levels(self) -> None:
         np.minimum(self._min_level, self.levels(), out=self._min_level)
@@ -474,16 +447,3 @@ class Generator:
             event["obstacle"] = obstacle_id
         event.update(extra)
         self.events.append(event)
-
-
-def _same_obstacle(a: Obstacle, b: Obstacle) -> bool:
-    sa, sb = a.shape, b.shape
-    return (
-        sa.dim == sb.dim
-        and a.gain == b.gain
-        and a.eta == b.eta
-        and sa.exponent == sb.exponent
-        and np.array_equal(sa.center, sb.center)
-        and np.array_equal(sa.semi_axes, sb.semi_axes)
-        and np.array_equal(sa.rotation, sb.rotation)
-    )

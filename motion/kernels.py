@@ -8,9 +8,30 @@ Data layout (K obstacles in R^n), packed so a call unboxes few arguments:
 - ``C`` (K, n) centres, ``A`` (K, n) semi-axes, ``R`` (K, n, n) rotations (obstacle to world).
 - ``par`` (K, 8): columns ``PAR_*`` below (exponent, gain, eta, gT, rho, fade weight, clearance at
   deactivation, active flag).
-- ``cfg`` (7,): alpha, beta, dt, deactivation mode (0 off, 1 rule, 2 fade), fade rate (1/s),
-  re-activation clearance, maximum halvings of a cycle.
+- ``here`` (K, n + 2): columns ``HERE_*``: per obstacle at p, the level L = h^(1/2m),
+  a_max gap |grad L|^2 (the braking limit, squared and scaled so that no root is needed) and
+  grad L (n columns); cached like u, for the segment certificate and the speed envelope.
+- ``cfg`` (CFG_SIZE,): entries ``CFG_*`` below, built by :func:`config`.
 - ``counters`` (4,) int64: rejected sub-steps, refused steps, deactivations, re-activations.
+
+Why no accepted segment enters an obstacle (whatever dt and speed). The level
+L(p) = h^(1/2m) = |A^-1 R^T (p - c)|_2m is a norm of an affine function of p (2m >= 1), hence
+convex along any segment p0 + t (p1 - p0), t in [0, 1]. A convex function lies above its tangent
+lines, so with a = L(p0), b = L(p1) and the slopes ga, gb of L along the segment at its ends,
+
+    min_t L >= max(a + ga t*, b + gb (t* - 1)),  t* = clip((b - gb - a) / (ga - gb), 0, 1)
+
+(and min_t L = min(a, b) when ga >= 0 or gb <= 0). A sub-step is accepted only when this bound
+exceeds 1 for every obstacle (active or not), both for the sub-step's segment and for the chord
+from the cycle's start (the segment a caller sees between two cycles), and the end state is
+admissible; otherwise it is halved. As the sub-step shrinks the bound tends to L(p0) > 1, so a small enough sub-step always
+passes; a tangent chord at clearance g of a sphere of radius r passes for steps up to ~2 sqrt(g r).
+
+Bounds that keep the motion trackable (``cfg``): the acceleration is scaled to at most a_max, the
+speed to at most v_max, and the closing speed towards each obstacle (along its outward level
+gradient) to at most sqrt(a_max gap): braking at a_max / 2 follows that envelope down to the
+surface, so the motion never needs the unbounded deceleration of a stiff barrier at speed. These
+shape the motion only; the guarantee above does not depend on them.
 """
 
 from __future__ import annotations
@@ -21,8 +42,44 @@ import numpy as np
 from numba import njit
 
 PAR_M, PAR_GAIN, PAR_ETA, PAR_GT, PAR_RHO, PAR_W, PAR_GAP_OFF, PAR_ACTIVE = range(8)
-CFG_SIZE = 7
+PAR_SIZE = 8
+(
+    CFG_ALPHA,  # damping, 1/s
+    CFG_BETA,  # stiffness, 1/s^2
+    CFG_DT,  # control cycle, s
+    CFG_MODE,  # deactivation: 0 off, 1 the paper's rule, 2 fade
+    CFG_FADE_RATE,  # 1/s
+    CFG_REACTIVATE_GAP,  # clearance under which an inactive obstacle comes back, space units
+    CFG_MAX_HALVINGS,  # subdivisions of a cycle before the step is refused
+    CFG_MAX_SPEED,  # space units / s
+    CFG_MAX_ACCEL,  # space units / s^2
+) = range(9)
+CFG_SIZE = 9
+HERE_LEVEL, HERE_LIM2, HERE_GRAD = range(3)  # HERE_GRAD: first of n columns
 _TINY = 1e-12
+
+
+def config(
+    alpha: float,
+    beta: float,
+    dt: float,
+    mode: int,
+    fade_rate: float,
+    reactivate_gap: float,
+    max_halvings: int,
+    max_speed: float,
+    max_accel: float,
+) -> np.ndarray:
+    """The ``cfg`` array with every entry at its named index."""
+    cfg = np.empty(CFG_SIZE)
+    cfg[CFG_ALPHA], cfg[CFG_BETA], cfg[CFG_DT], cfg[CFG_MODE] = alpha, beta, dt, mode
+    cfg[CFG_FADE_RATE], cfg[CFG_REACTIVATE_GAP], cfg[CFG_MAX_HALVINGS] = (
+        fade_rate,
+        reactivate_gap,
+        max_halvings,
+    )
+    cfg[CFG_MAX_SPEED], cfg[CFG_MAX_ACCEL] = max_speed, max_accel
+    return cfg
 
 
 @njit(cache=True, inline="always")
@@ -108,16 +165,93 @@ def _signal(u, par, geo, offset, normal):
 
 
 @njit(cache=True)
-def refresh(state, C, A, R, par):
-    """Recompute the cached signal state[3] at the current position; returns admissibility."""
+def _fill_here(here, geo, normal, max_accel):
+    """The per-obstacle cache at the point evaluate() just saw (see the module doc's layout)."""
+    K, n = normal.shape
+    for i in range(K):
+        h, d, f = geo[i, 0], geo[i, 1], geo[i, 2]
+        # grad L = grad h^(1/2m) = normal / (f h), normal = (1/2m) grad h
+        scale = 1.0 / (f * h) if h > 0.0 else 0.0
+        g2 = 0.0
+        for j in range(n):
+            g = normal[i, j] * scale
+            here[i, HERE_GRAD + j] = g
+            g2 += g * g
+        here[i, HERE_LEVEL] = 1.0 / f if f > 0.0 else math.inf
+        here[i, HERE_LIM2] = max_accel * max(d - f * d, 0.0) * g2
+
+
+@njit(cache=True)
+def refresh(state, C, A, R, par, here, max_accel):
+    """Recompute the cached signal state[3] and ``here`` at the current position; returns
+    admissibility."""
     K, n = C.shape
     geo = np.empty((K, 3))
     offset = np.empty((K, n))
     normal = np.empty((K, n))
     ok = evaluate(state[0], C, A, R, par, geo, offset, normal)
+    _fill_here(here, geo, normal, max_accel)
     if ok:
         _signal(state[3], par, geo, offset, normal)
     return ok
+
+
+@njit(cache=True)
+def _segment_clear(here, geo, normal, dp):
+    """True when the segment from the cached point (``here``) to the point evaluate() just saw
+    (``geo``, ``normal``), of displacement dp, stays outside every obstacle: the tangent-line
+    lower bound on the convex level (module doc) exceeds 1."""
+    K, n = normal.shape
+    for i in range(K):
+        ga = 0.0
+        for j in range(n):
+            ga += here[i, HERE_GRAD + j] * dp[j]
+        if ga >= 0.0:
+            continue  # the level grows from the start along the segment
+        gb = 0.0
+        for j in range(n):
+            gb += normal[i, j] * dp[j]
+        h, f = geo[i, 0], geo[i, 2]
+        gb /= f * h
+        if gb <= 0.0:
+            continue  # the level falls all the way to the end point, which evaluate() admitted
+        a, b = here[i, HERE_LEVEL], 1.0 / f
+        t = min(max((b - gb - a) / (ga - gb), 0.0), 1.0)
+        if not (max(a + ga * t, b + gb * (t - 1.0)) > 1.0 + _TINY):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _bounded_velocity(vn, v, acc, here, sub, max_speed, max_accel):
+    """vn = v + sub * acc with |acc| <= max_accel, |vn| <= max_speed and the closing speed towards
+    each obstacle, -grad L . vn / |grad L|, at most its braking limit sqrt(max_accel gap)."""
+    K = here.shape[0]
+    n = v.shape[0]
+    a2 = 0.0
+    for j in range(n):
+        a2 += acc[j] * acc[j]
+    ka = max_accel / math.sqrt(a2) if a2 > max_accel * max_accel else 1.0
+    v2 = 0.0
+    for j in range(n):
+        vn[j] = v[j] + sub * ka * acc[j]
+        v2 += vn[j] * vn[j]
+    if v2 > max_speed * max_speed:
+        kv = max_speed / math.sqrt(v2)
+        for j in range(n):
+            vn[j] *= kv
+    for i in range(K):
+        dv = 0.0
+        for j in range(n):
+            dv += here[i, HERE_GRAD + j] * vn[j]
+        # closing speed c = -dv / |g| over the limit sqrt(lim2) / |g|: remove the excess along g
+        if dv < 0.0 and dv * dv > here[i, HERE_LIM2]:
+            g2 = 0.0
+            for j in range(n):
+                g2 += here[i, HERE_GRAD + j] * here[i, HERE_GRAD + j]
+            k = (-dv - math.sqrt(here[i, HERE_LIM2])) / g2
+            for j in range(n):
+                vn[j] += k * here[i, HERE_GRAD + j]
 
 
 @njit(cache=True)
@@ -128,7 +262,7 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
     (hysteresis, so an obstacle passed closely does not flicker on and off)."""
     K, n = C.shape
     p, v, target = state[0], state[1], state[2]
-    mode = cfg[3]
+    mode = cfg[CFG_MODE]
     dist_t = 0.0
     for j in range(n):
         dist_t += (p[j] - target[j]) ** 2
@@ -157,7 +291,7 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
                     counters[2] += 1
                     changed = True
             elif rule:
-                par[i, PAR_W] *= math.exp(-cfg[4] * cfg[2])
+                par[i, PAR_W] *= math.exp(-cfg[CFG_FADE_RATE] * cfg[CFG_DT])
                 changed = True
                 if par[i, PAR_W] < 1e-3:
                     par[i, PAR_ACTIVE] = 0.0
@@ -167,7 +301,7 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
             elif par[i, PAR_W] != 1.0:
                 par[i, PAR_W] = 1.0
                 changed = True
-        elif g < cfg[5] and g < 0.5 * par[i, PAR_GAP_OFF] and ndotv < 0.0:
+        elif g < cfg[CFG_REACTIVATE_GAP] and g < 0.5 * par[i, PAR_GAP_OFF] and ndotv < 0.0:
             par[i, PAR_ACTIVE] = 1.0
             par[i, PAR_W] = 1.0
             par[i, PAR_RHO] = max(g, par[i, PAR_GT]) + par[i, PAR_ETA]
@@ -177,44 +311,67 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
 
 
 @njit(cache=True)
-def advance(state, C, A, R, par, cfg, n_steps, out_p, out_v, min_level, counters):
+def advance(
+    state, C, A, R, par, here, cfg, n_steps, out_p, out_v, min_level, counters
+):  # long: one compiled loop
     """Advance (p, v) = state[0], state[1] by ``n_steps`` cycles of dt, in place.
 
     out_p/out_v (>= n_steps rows, n) receive the state after each cycle when they have n_steps
     rows, else only the last; min_level (K,) is lowered to the minimum h^(1/(2m)) seen.
     """
     K, n = C.shape
-    alpha, beta, dt, max_halvings = cfg[0], cfg[1], cfg[2], cfg[6]
+    alpha, beta, dt = cfg[CFG_ALPHA], cfg[CFG_BETA], cfg[CFG_DT]
+    max_halvings, max_speed, max_accel = cfg[CFG_MAX_HALVINGS], cfg[CFG_MAX_SPEED], cfg[CFG_MAX_ACCEL]
     geo = np.empty((K, 3))
     offset = np.empty((K, n))
     normal = np.empty((K, n))
-    pn = np.empty(n)
-    vn = np.empty(n)
+    work = np.empty((6, n))  # one allocation for the vectors below (a call costs microseconds)
+    pn, vn, acc, dp, chord, p0 = work[0], work[1], work[2], work[3], work[4], work[5]
+    here0 = here  # ``here`` at the cycle's start, copied only when a cycle takes several sub-steps
     p, v, target, u = state[0], state[1], state[2], state[3]
     every = out_p.shape[0] >= n_steps
     for step in range(n_steps):
         remaining = dt
         sub = dt
         halvings = 0
+        moved = False  # p has left the cycle's start p0 (then the chord p0 -> pn is checked too)
+        saved = False
+        for j in range(n):
+            p0[j] = p[j]
+        for j in range(n):
+            acc[j] = -alpha * v[j] - beta * (p[j] - target[j]) + u[j]
         while remaining > 1e-15:
             if sub > remaining:
                 sub = remaining
+            _bounded_velocity(vn, v, acc, here, sub, max_speed, max_accel)
             for j in range(n):
-                vn[j] = v[j] + sub * (-alpha * v[j] - beta * (p[j] - target[j]) + u[j])
-                pn[j] = p[j] + sub * vn[j]
-            # Safety: a position is accepted only if it is strictly admissible. The admissible
-            # set is open and the field smooth around the current (admissible) position, so a
-            # small enough sub-step is always accepted; the last resort keeps p and zeroes v.
-            if evaluate(pn, C, A, R, par, geo, offset, normal):
+                dp[j] = sub * vn[j]
+                pn[j] = p[j] + dp[j]
+                chord[j] = pn[j] - p0[j]
+            # Safety: a sub-step is accepted only if its end state is strictly admissible and its
+            # segment and the cycle's chord are certified outside every obstacle (module doc); a
+            # small enough sub-step always is, the last resort keeps p and zeroes v.
+            if (
+                evaluate(pn, C, A, R, par, geo, offset, normal)
+                and _segment_clear(here, geo, normal, dp)
+                and (not moved or _segment_clear(here0, geo, normal, chord))
+            ):
+                moved = True
                 for j in range(n):
                     p[j] = pn[j]
                     v[j] = vn[j]
                 remaining -= sub
+                if remaining > 1e-15 and not saved:
+                    here0 = here.copy()
+                    saved = True
                 if halvings > 0:
                     halvings -= 1
                     sub *= 2.0
-                # the signal at the new position, for the next sub-step or cycle
+                # the signal and cache at the new position, for the next sub-step or cycle
                 _signal(u, par, geo, offset, normal)
+                _fill_here(here, geo, normal, max_accel)
+                for j in range(n):
+                    acc[j] = -alpha * v[j] - beta * (p[j] - target[j]) + u[j]
             elif halvings < max_halvings:
                 counters[0] += 1
                 halvings += 1

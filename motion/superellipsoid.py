@@ -22,6 +22,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motion.errors import ShapeError
+from motion.validation import (
+    COORD_MAX,
+    DIM_MAX,
+    EXPONENT_MAX,
+    EXPONENT_MIN,
+    QUATERNION_MAX,
+    QUATERNION_NORM_MIN,
+    SEMI_AXIS_MAX,
+    SEMI_AXIS_MIN,
+    fail,
+    number,
+    vector,
+)
 
 
 def quaternion_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
@@ -52,23 +65,33 @@ def matrix_to_quaternion(rot: ArrayLike) -> NDArray[np.float64]:
     else:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0 else q
+    out = np.asarray(q)
+    out /= np.linalg.norm(out)
+    return -out if out[0] < 0 else out
 
 
-def _finite_vector(name: str, value: Any, n: int | None = None) -> NDArray[np.float64]:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"{name}: expected a list of numbers, got {value!r}") from exc
-    if arr.ndim != 1 or arr.size == 0:
-        raise ShapeError(f"{name}: expected a non-empty list of numbers, got shape {arr.shape}")
-    if n is not None and arr.size != n:
-        raise ShapeError(f"{name}: expected {n} values, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise ShapeError(f"{name}: contains NaN or infinity: {arr.tolist()}")
-    return arr
+def check_ranges(shape: Superellipsoid, where: str = "shape") -> None:
+    """ShapeError naming the field unless the shape's centre, semi-axes and exponent lie within
+    the valid ranges (:mod:`motion.validation`); for shapes built by :meth:`Superellipsoid.trusted`."""
+    c, a, m = shape.center, shape.semi_axes, shape.exponent
+    if not 0 < c.size <= DIM_MAX:
+        fail(ShapeError, f"{where}.center", f"expected 1 to {DIM_MAX} numbers, got {c.size}", "length")
+    if not (np.all(np.abs(c) <= COORD_MAX)):  # NaN fails too
+        fail(
+            ShapeError, f"{where}.center", f"expected finite numbers within +-{COORD_MAX:g}, got {c.tolist()}"
+        )
+    if a.shape != c.shape or not np.all((a >= SEMI_AXIS_MIN) & (a <= SEMI_AXIS_MAX)):
+        fail(
+            ShapeError,
+            f"{where}.semi_axes",
+            f"expected {c.size} numbers within [{SEMI_AXIS_MIN:g}, {SEMI_AXIS_MAX:g}], got {a.tolist()}",
+        )
+    if not EXPONENT_MIN <= m <= EXPONENT_MAX:
+        fail(
+            ShapeError,
+            f"{where}.m",
+            f"expected a number within [{EXPONENT_MIN:g}, {EXPONENT_MAX:g}], got {m!r}",
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,20 +102,17 @@ class Superellipsoid:
     center: NDArray[np.float64]
     semi_axes: NDArray[np.float64]
     exponent: float = 1.0
-    rotation: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    rotation: NDArray[np.float64] = field(default=None)  # type: ignore[arg-type]  # None: identity
 
     def __post_init__(self) -> None:
-        center = _finite_vector("center", self.center)
+        center = vector("center", self.center, ShapeError, minimum=-COORD_MAX, maximum=COORD_MAX)
         n = center.size
-        axes = _finite_vector("semi_axes", self.semi_axes, n)
-        if np.any(axes <= 0):
-            raise ShapeError(f"semi_axes: must all be > 0, got {axes.tolist()}")
-        try:
-            m = float(self.exponent)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"m: expected a number >= 1, got {self.exponent!r}") from exc
-        if not math.isfinite(m) or m < 1.0:
-            raise ShapeError(f"m: expected a finite number >= 1, got {self.exponent!r}")
+        if n > DIM_MAX:
+            fail(ShapeError, "center", f"expected at most {DIM_MAX} numbers, got {n}", "length")
+        axes = vector(
+            "semi_axes", self.semi_axes, ShapeError, n, minimum=SEMI_AXIS_MIN, maximum=SEMI_AXIS_MAX
+        )
+        m = number("m", self.exponent, ShapeError, minimum=EXPONENT_MIN, maximum=EXPONENT_MAX)
         if self.rotation is None:
             rot = np.eye(n)
         else:
@@ -139,11 +159,11 @@ class Superellipsoid:
         """3-D superellipsoid with rotation given as a quaternion ``[w, x, y, z]``."""
         rot = None
         if quaternion is not None:
-            q = _finite_vector("rotation", quaternion, 4)
-            if np.linalg.norm(q) < 1e-9:
-                raise ShapeError("rotation: quaternion has zero norm")
+            q = vector("rotation", quaternion, ShapeError, 4, minimum=-QUATERNION_MAX, maximum=QUATERNION_MAX)
+            if np.linalg.norm(q) < QUATERNION_NORM_MIN:
+                fail(ShapeError, "rotation", f"quaternion norm below {QUATERNION_NORM_MIN:g}: {q.tolist()}")
             rot = quaternion_to_matrix(q)
-        return cls(np.asarray(center, float), np.asarray(semi_axes, float), exponent, rot)
+        return cls(np.asarray(center, float), np.asarray(semi_axes, float), exponent, rot)  # type: ignore[arg-type]
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Superellipsoid:
@@ -153,10 +173,11 @@ class Superellipsoid:
             if key not in data:
                 raise ShapeError(f"missing key '{key}'")
         rotation = data.get("rotation")
-        center = _finite_vector("center", data["center"])
+        center = vector("center", data["center"], ShapeError, minimum=-COORD_MAX, maximum=COORD_MAX)
         if rotation is not None and center.size == 3 and np.ndim(rotation) == 1:
             return cls.from_quaternion(center, data["semi_axes"], data.get("m", 1.0), rotation)
-        return cls(center, _finite_vector("semi_axes", data["semi_axes"]), data.get("m", 1.0), rotation)
+        axes = vector("semi_axes", data["semi_axes"], ShapeError)
+        return cls(center, axes, data.get("m", 1.0), rotation)  # type: ignore[arg-type]  # None: identity
 
     def to_dict(self) -> dict[str, Any]:
         """The scene/wire keys; ``rotation`` is a quaternion in 3-D, omitted when axis-aligned."""

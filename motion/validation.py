@@ -5,6 +5,19 @@ taking a message) with the message naming ``where`` (the field at fault, e.g.
 ``obstacles[2].semi_axes``) and two attributes set on the exception: ``field`` (= where) and
 ``reason``, one of ``type length nonfinite value``. Booleans are never numbers; integers beyond
 float range are ``nonfinite``.
+
+Valid ranges of the method's fields (``*_MIN``/``*_MAX`` below), from what the generator evaluates
+in double precision. Every coordinate (positions, targets, centres) lies within +-COORD_MAX, so
+any offset obeys |r_j| <= |p - c| <= 2 sqrt(n) COORD_MAX <= 8e3 (n <= DIM_MAX = 16); with
+semi-axes >= SEMI_AXIS_MIN each |r_j / a_j| <= 8e6, and for m <= EXPONENT_MAX
+
+    h = sum_j |r_j / a_j|^(2m) <= 16 (8e6)^40 ~ 2e277  (double precision overflows at 1.8e308),
+
+the gradient |r_j / a_j|^(2m-1) / a_j below 1e275, and h > 1 at every admissible point (no
+underflow where the barrier is evaluated). ETA_MIN keeps the barrier's width rho - gap far above
+the rounding of gaps at COORD_MAX (~1e-12); gains within [GAIN_MIN, GAIN_MAX] keep the barrier
+term kh xi dT/deps finite for gaps down to the admissibility margin (1e-12). A quaternion's
+components are bounded so that its norm neither overflows nor vanishes.
 """
 
 from __future__ import annotations
@@ -15,7 +28,51 @@ from typing import Any, NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["check_keys", "fail", "integer", "number", "string", "vector"]
+__all__ = [
+    "COORD_MAX",
+    "DIM_MAX",
+    "ETA_MAX",
+    "ETA_MIN",
+    "EXPONENT_MAX",
+    "EXPONENT_MIN",
+    "GAIN_MAX",
+    "GAIN_MIN",
+    "QUATERNION_MAX",
+    "QUATERNION_NORM_MIN",
+    "RANGES",
+    "SEMI_AXIS_MAX",
+    "SEMI_AXIS_MIN",
+    "check_keys",
+    "fail",
+    "integer",
+    "number",
+    "point",
+    "string",
+    "vector",
+]
+
+COORD_MAX = 1e3  # |coordinate| of positions, targets and centres (m in task space, rad in joint space)
+SEMI_AXIS_MIN = 1e-3  # semi-axes, same unit (1 mm: 1e-6 of the workspace's extent)
+SEMI_AXIS_MAX = 1e3
+EXPONENT_MIN = 1.0  # m (convex shapes: the level is a norm)
+EXPONENT_MAX = 20.0
+GAIN_MIN = 1e-6  # kh
+GAIN_MAX = 1e3
+ETA_MIN = 1e-4  # eta, space units
+ETA_MAX = 1e3
+QUATERNION_MAX = 1e3  # |component| of a rotation quaternion [w, x, y, z]
+QUATERNION_NORM_MIN = 1e-6
+DIM_MAX = 16  # dimension of the space
+# (minimum, maximum) per obstacle field, for validators and the wire protocol
+RANGES: dict[str, tuple[float, float]] = {
+    "center": (-COORD_MAX, COORD_MAX),
+    "semi_axes": (SEMI_AXIS_MIN, SEMI_AXIS_MAX),
+    "m": (EXPONENT_MIN, EXPONENT_MAX),
+    "gain": (GAIN_MIN, GAIN_MAX),
+    "eta": (ETA_MIN, ETA_MAX),
+    "rotation": (-QUATERNION_MAX, QUATERNION_MAX),
+    "position": (-COORD_MAX, COORD_MAX),
+}
 
 
 def fail(error: type[Exception], where: str, message: str, reason: str = "value") -> NoReturn:
@@ -119,22 +176,33 @@ def vector(
     )
 
 
+def point(
+    where: str, value: Any, error: type[Exception] = ValueError, n: int | None = None
+) -> NDArray[np.float64]:
+    """A position, target or centre: a vector (a 1-D array too) within +-COORD_MAX."""
+    items = value.reshape(-1) if isinstance(value, np.ndarray) else value
+    return vector(where, items, error, n, minimum=-COORD_MAX, maximum=COORD_MAX)
+
+
 def check_keys(
     where: str,
     data: Any,
     error: type[Exception] = ValueError,
     allowed: set[str] | frozenset[str] = frozenset(),
     required: set[str] | frozenset[str] = frozenset(),
+    *,
+    sep: str = ".",
 ) -> dict[str, Any]:
-    """A JSON object with only ``allowed`` keys and every ``required`` one."""
+    """A JSON object with only ``allowed`` keys and every ``required`` one; a key at fault is
+    named ``where + sep + key``."""
     if not isinstance(data, dict):
         fail(error, where, f"expected an object, got {type(data).__name__}", "type")
     for key in sorted(required - data.keys()):
-        fail(error, f"{where}.{key}" if where else key, "missing", "missing")
+        fail(error, f"{where}{sep}{key}" if where else key, "missing", "missing")
     for key in sorted(data.keys() - allowed):
         fail(
             error,
-            f"{where}.{key}" if where else key,
+            f"{where}{sep}{key}" if where else key,
             f"unknown field (allowed: {', '.join(sorted(allowed))})",
         )
     return data

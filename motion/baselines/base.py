@@ -5,7 +5,7 @@ events, ``step``/``run``, ``levels``, ``status``...), so ``motion.scenes.simulat
 any of them. What they share lives here: the nominal second-order system with ``u_h = 0``,
 integrated from the actual position, whose velocity each method then reshapes:
 
-    v_n' = -alpha v_n - beta (p - pT)           (METHOD.md section 1, u_h = 0)
+    v_n' = -alpha v_n - beta (p - pT)           (docs/method.md section 1, u_h = 0)
     p'   = F(p, v_n)                            MDS: M(p) v_n;   HQP: the QP's solution
 
 Semi-implicit Euler as in the PPC generator: ``v_n += dt v_n'`` then ``p += dt F(p, v_n)``. The

@@ -1,5 +1,5 @@
 """HQP baseline: hierarchical quadratic programming with inequality tasks (Escande, Mansard &
-Wieber 2014) set up as in the paper (METHOD.md section 6).
+Wieber 2014) set up as in the paper (docs/method.md section 6).
 
 Priority 1, one inequality per obstacle i (it bounds how fast p may approach the obstacle along
 the ray from its centre, so that one control cycle Tc cannot cross the surface):
@@ -189,6 +189,7 @@ class HqpGenerator(BaselineGenerator):
             self._qp = HierarchicalQP(self.dim, k, damping=opt.damping, tolerance=opt.solver_tolerance)
         rows, bounds, level = np.empty((k, self.dim)), np.empty(k), np.empty(k)
         a = self._arr
+        qp = self._qp
         for i in range(n):
             vn += dt * (-alpha * vn - beta * (p - target))
             if k:
@@ -196,7 +197,8 @@ class HqpGenerator(BaselineGenerator):
                 # level of the position reached by the previous cycle (the last one is added below)
                 np.minimum(self._min_level, level, out=self._min_level)
                 try:
-                    v[:] = self._qp.solve(rows, bounds, vn)
+                    assert qp is not None  # built above whenever there are obstacles
+                    v[:] = qp.solve(rows, bounds, vn)
                 except SolverError as exc:
                     v[:] = 0.0
                     self.qp_failures += 1

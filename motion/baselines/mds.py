@@ -1,7 +1,7 @@
 """MDS baseline: the modulated dynamical system of Khansari-Zadeh & Billard (Auton. Robots 32, 2012).
 
 The nominal velocity comes from the paper's second-order system with ``u_h = 0``
-(METHOD.md section 1) and is multiplied by a modulation matrix built per obstacle:
+(docs/method.md section 1) and is multiplied by a modulation matrix built per obstacle:
 
     Gamma(p) = h(p) of the obstacle with its semi-axes scaled by the safety factor  (1 on that surface)
     M_k = E D E^-1,  E = [n, t_1, ..., t_{n-1}] (normal and tangents of Gamma at p),
@@ -9,7 +9,7 @@ The nominal velocity comes from the paper's second-order system with ``u_h = 0``
     M = M_1 M_2 ... M_K,   p' = M v
 
 with the weights ``w_k = prod_{i != k} (Gamma_i - 1) / ((Gamma_k - 1) + (Gamma_i - 1))`` of that
-paper, reactivity ``rho`` (paper: 2) and safety factor 1.1 (METHOD.md section 6). Because all the
+paper, reactivity ``rho`` (paper: 2) and safety factor 1.1 (docs/method.md section 6). Because all the
 tangent eigenvalues are equal and the tangents are orthogonal to ``n``, ``E D E^-1`` equals
 ``lambda_e I + (lambda_n - lambda_e) n n^T`` (unit ``n``) whatever tangent basis is picked; that
 closed form is used here (and is also free of the paper basis' singularity where ``n_1 = 0``).
@@ -176,7 +176,7 @@ class MdsGenerator(BaselineGenerator):
         )
 
 
-@njit(cache=True)
+@njit(cache=True)  # long: a numba kernel, one compiled loop per call
 def _advance_mds(
     p,
     vn,

@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.avoidance import Obstacle
-from motion.errors import SceneError
+from motion.errors import GeneratorError, SceneError, ShapeError
 from motion.generator import Dynamics
-from motion.superellipsoid import ShapeError, Superellipsoid
+from motion.superellipsoid import Superellipsoid
+from motion.validation import check_keys, fail, number, point, string, vector
 
 SCENE_KEYS = {
     "name",
@@ -88,138 +89,127 @@ class Scene:
         return self.target_changes[-1][1] if self.target_changes else self.target
 
 
-def _number(where: str, value: Any, *, positive: bool = False, minimum: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SceneError(f"{where}: expected a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise SceneError(f"{where}: must be finite, got {value!r}")
-    if positive and x <= 0:
-        raise SceneError(f"{where}: must be > 0, got {value!r}")
-    if minimum is not None and x < minimum:
-        raise SceneError(f"{where}: must be >= {minimum}, got {value!r}")
-    return x
+def _number(where: str, value: Any, **bounds: Any) -> float:
+    return number(where, value, SceneError, **bounds)
 
 
-def _vector(where: str, value: Any, n: int | None) -> NDArray[np.float64]:
-    if not isinstance(value, list) or not all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) for x in value
-    ):
-        raise SceneError(f"{where}: expected a list of numbers, got {value!r}")
-    arr = np.asarray(value, dtype=float)
-    if arr.size == 0:
-        raise SceneError(f"{where}: is empty")
-    if n is not None and arr.size != n:
-        raise SceneError(f"{where}: expected {n} values (the space's dimension), got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise SceneError(f"{where}: contains NaN or infinity")
-    return arr
-
-
-def _object(where: str, value: Any, allowed: set[str], required: set[str] = frozenset()) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise SceneError(f"{where}: expected an object, got {type(value).__name__}")
-    unknown = sorted(set(value) - allowed)
-    if unknown:
-        raise SceneError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
-    missing = sorted(required - set(value))
-    if missing:
-        raise SceneError(f"{where}: missing key(s) {missing}")
-    return value
+def _object(
+    where: str, value: Any, allowed: set[str], required: set[str] | frozenset[str] = frozenset()
+) -> dict[str, Any]:
+    return check_keys(where, value, SceneError, allowed, required, sep=": ")
 
 
 def parse_scene(data: Any, source: str = "<scene>") -> Scene:
     """Validate a scene dict; every error names ``source`` and the field at fault."""
     d = _object(source, data, SCENE_KEYS, {"name", "space", "start", "target"})
-    if not isinstance(d["name"], str) or not d["name"]:
-        raise SceneError(f"{source}: name: expected a non-empty string")
+    name = string(f"{source}: name", d["name"], SceneError)
+    if not name:
+        fail(SceneError, f"{source}: name", "expected a non-empty string")
     if d["space"] not in ("task", "joint"):
-        raise SceneError(f"{source}: space: expected 'task' or 'joint', got {d['space']!r}")
-    start = _vector(f"{source}: start", d["start"], 3 if d["space"] == "task" else None)
+        fail(SceneError, f"{source}: space", f"expected 'task' or 'joint', got {d['space']!r}")
+    start = point(f"{source}: start", d["start"], SceneError, 3 if d["space"] == "task" else None)
     n = start.size
-    target = _vector(f"{source}: target", d["target"], n)
-    dt = _number(f"{source}: dt", d.get("dt", 0.001), positive=True)
+    target = point(f"{source}: target", d["target"], SceneError, n)
+    dt = _number(f"{source}: dt", d.get("dt", 0.001), positive=True, maximum=0.1)  # coarser: not the dynamics
     duration = _number(f"{source}: duration", d.get("duration", 120.0), positive=True)
     tolerance = _number(f"{source}: tolerance", d.get("tolerance", 0.005), positive=True)
-    if dt > 0.1:
-        raise SceneError(f"{source}: dt: {dt} s is too coarse for the dynamics (at most 0.1 s)")
     dyn = _object(f"{source}: dynamics", d.get("dynamics", {}), DYNAMICS_KEYS)
     dynamics = Dynamics(
         alpha=_number(f"{source}: dynamics.alpha", dyn.get("alpha", 8.5), positive=True),
         beta=_number(f"{source}: dynamics.beta", dyn.get("beta", 1.0), positive=True),
     )
-    raw_obstacles = d.get("obstacles", [])
+    scene = Scene(
+        name,
+        d["space"],
+        start,
+        target,
+        dt,
+        duration,
+        tolerance,
+        dynamics,
+        _parse_obstacles(d.get("obstacles", []), source, n),
+        _parse_target_changes(d.get("target_changes", []), source, n),
+        _parse_robot(d.get("robot"), source),
+    )
+    check_scene(scene, source)
+    return scene
+
+
+def _parse_obstacles(raw_obstacles: Any, source: str, n: int) -> list[SceneObstacle]:
     if not isinstance(raw_obstacles, list):
-        raise SceneError(f"{source}: obstacles: expected a list")
+        fail(SceneError, f"{source}: obstacles", "expected a list", "type")
     obstacles: list[SceneObstacle] = []
     seen: set[str] = set()
     for k, raw in enumerate(raw_obstacles):
-        where = f"{source}: obstacles[{k}]"
-        o = _object(where, raw, OBSTACLE_KEYS, {"id", "center", "semi_axes"})
-        oid = o["id"]
-        if not isinstance(oid, (str, int)) or isinstance(oid, bool) or str(oid) == "":
-            raise SceneError(f"{where}: id: expected a non-empty string or integer, got {oid!r}")
-        oid = str(oid)
-        where = f"{source}: obstacle {oid!r}"
-        if oid in seen:
-            raise SceneError(f"{where}: id is not unique")
-        seen.add(oid)
-        center = _vector(f"{where}: center", o["center"], n)
-        axes = _vector(f"{where}: semi_axes", o["semi_axes"], n)
-        m = _number(f"{where}: m", o.get("m", 1.0), minimum=1.0)
-        rotation = o.get("rotation")
-        if rotation is not None and n == 3:
-            rotation = _vector(f"{where}: rotation", rotation, 4).tolist()
-        try:
-            shape = Superellipsoid.from_dict(
-                {"center": center.tolist(), "semi_axes": axes.tolist(), "m": m, "rotation": rotation}
-            )
-        except ShapeError as exc:
-            raise SceneError(f"{where}: {exc}") from exc
-        appear = _number(f"{where}: appear_at", o.get("appear_at", 0.0), minimum=0.0)
-        vanish = o.get("vanish_at")
-        if vanish is not None:
-            vanish = _number(f"{where}: vanish_at", vanish, minimum=0.0)
-            if vanish <= appear:
-                raise SceneError(f"{where}: vanish_at ({vanish}) must be after appear_at ({appear})")
-        obstacle = Obstacle(
-            oid,
-            shape,
-            gain=_number(f"{where}: gain", o.get("gain", 0.02), positive=True),
-            eta=_number(f"{where}: eta", o.get("eta", 0.1), positive=True),
+        so = _parse_obstacle(raw, f"{source}: obstacles[{k}]", source, n)
+        if so.obstacle.id in seen:
+            fail(SceneError, f"{source}: obstacle {so.obstacle.id!r}", "id is not unique")
+        seen.add(so.obstacle.id)
+        obstacles.append(so)
+    return obstacles
+
+
+def _parse_obstacle(raw: Any, where: str, source: str, n: int) -> SceneObstacle:
+    o = _object(where, raw, OBSTACLE_KEYS, {"id", "center", "semi_axes"})
+    oid = o["id"]
+    if not isinstance(oid, (str, int)) or isinstance(oid, bool) or str(oid) == "":
+        fail(SceneError, f"{where}: id", f"expected a non-empty string or integer, got {oid!r}", "type")
+    oid = str(oid)
+    where = f"{source}: obstacle {oid!r}"
+    center = vector(f"{where}: center", o["center"], SceneError, n)
+    axes = vector(f"{where}: semi_axes", o["semi_axes"], SceneError, n, positive=True)
+    rotation = o.get("rotation")
+    if rotation is not None and n == 3:
+        rotation = vector(f"{where}: rotation", rotation, SceneError, 4).tolist()
+    try:
+        shape = Superellipsoid.from_dict(
+            {
+                "center": center.tolist(),
+                "semi_axes": axes.tolist(),
+                "m": _number(f"{where}: m", o.get("m", 1.0), minimum=1.0),
+                "rotation": rotation,
+            }
         )
-        obstacles.append(SceneObstacle(obstacle, appear, vanish))
-    changes_raw = d.get("target_changes", [])
+        obstacle = Obstacle(oid, shape, gain=o.get("gain", 0.02), eta=o.get("eta", 0.1))
+    except (ShapeError, GeneratorError) as exc:  # the valid ranges (motion.validation)
+        fail(SceneError, where, str(exc), getattr(exc, "reason", "value"))
+    appear = _number(f"{where}: appear_at", o.get("appear_at", 0.0), minimum=0.0)
+    vanish = o.get("vanish_at")
+    if vanish is not None:
+        vanish = _number(f"{where}: vanish_at", vanish, minimum=0.0)
+        if vanish <= appear:
+            fail(SceneError, f"{where}: vanish_at", f"({vanish}) must be after appear_at ({appear})")
+    return SceneObstacle(obstacle, appear, vanish)
+
+
+def _parse_target_changes(changes_raw: Any, source: str, n: int) -> list[tuple[float, NDArray[np.float64]]]:
     if not isinstance(changes_raw, list):
-        raise SceneError(f"{source}: target_changes: expected a list")
+        fail(SceneError, f"{source}: target_changes", "expected a list", "type")
     changes: list[tuple[float, NDArray[np.float64]]] = []
     for k, raw in enumerate(changes_raw):
         where = f"{source}: target_changes[{k}]"
         c = _object(where, raw, TARGET_CHANGE_KEYS, TARGET_CHANGE_KEYS)
         changes.append(
-            (_number(f"{where}: at", c["at"], minimum=0.0), _vector(f"{where}: target", c["target"], n))
+            (
+                _number(f"{where}: at", c["at"], minimum=0.0),
+                point(f"{where}: target", c["target"], SceneError, n),
+            )
         )
     if [t for t, _ in changes] != sorted(t for t, _ in changes):
-        raise SceneError(f"{source}: target_changes: must be in time order")
-    robot = None
-    if d.get("robot") is not None:
-        r = _object(f"{source}: robot", d["robot"], ROBOT_KEYS, {"model", "start_joints_deg"})
-        if not isinstance(r["model"], str):
-            raise SceneError(f"{source}: robot.model: expected a string")
-        if r.get("orientation", "hold") not in ("hold", "free"):
-            raise SceneError(
-                f"{source}: robot.orientation: expected 'hold' or 'free', got {r['orientation']!r}"
-            )
-        robot = RobotSpec(
-            r["model"],
-            _vector(f"{source}: robot.start_joints_deg", r["start_joints_deg"], None).tolist(),
-            r.get("orientation", "hold"),
-        )
-    scene = Scene(
-        d["name"], d["space"], start, target, dt, duration, tolerance, dynamics, obstacles, changes, robot
-    )
-    check_scene(scene, source)
-    return scene
+        fail(SceneError, f"{source}: target_changes", "must be in time order")
+    return changes
+
+
+def _parse_robot(raw: Any, source: str) -> RobotSpec | None:
+    if raw is None:
+        return None
+    r = _object(f"{source}: robot", raw, ROBOT_KEYS, {"model", "start_joints_deg"})
+    model = string(f"{source}: robot.model", r["model"], SceneError)
+    orientation = r.get("orientation", "hold")
+    if orientation not in ("hold", "free"):
+        fail(SceneError, f"{source}: robot.orientation", f"expected 'hold' or 'free', got {orientation!r}")
+    joints = vector(f"{source}: robot.start_joints_deg", r["start_joints_deg"], SceneError).tolist()
+    return RobotSpec(model, joints, orientation)
 
 
 def check_scene(scene: Scene, source: str = "<scene>") -> None:

@@ -62,7 +62,7 @@ def simulate(
         ):
             break
     positions, velocities = positions[:done], velocities[:done]
-    times = scene.dt * np.arange(1, done + 1)
+    times = (scene.dt * np.arange(1, done + 1)).astype(np.float64)
     summary = summarize(scene, method, times, positions, step_ns, gen)
     if error is not None:
         summary["error"] = error

@@ -1,4 +1,4 @@
-"""The PPC signal against METHOD.md section 8, and the compiled kernel against the numpy form."""
+"""The PPC signal against docs/method.md section 8, and the compiled kernel against the numpy form."""
 
 import numpy as np
 import pytest
@@ -10,10 +10,10 @@ from motion.superellipsoid import Superellipsoid
 P0 = np.array([-0.494, 0.285, 0.021])
 PT_A = np.array([-0.495, -0.3, 0.18])
 PT_B = np.array([0.220, 0.132, 0.121])
-A1 = Obstacle("1", Superellipsoid([-0.47, 0, 0.185], [0.06, 0.075, 0.135]), gain=0.01)
-A2 = Obstacle("2", Superellipsoid([-0.5, 0, 0.045], [0.32, 0.15, 0.15]), gain=0.02)
+A1 = Obstacle("1", Superellipsoid(np.array([-0.47, 0, 0.185]), np.array([0.06, 0.075, 0.135])), gain=0.01)
+A2 = Obstacle("2", Superellipsoid(np.array([-0.5, 0, 0.045]), np.array([0.32, 0.15, 0.15])), gain=0.02)
 B = [
-    Obstacle(str(i), Superellipsoid(c, [0.1, 0.1, 0.1]), gain=0.02)
+    Obstacle(str(i), Superellipsoid(np.asarray(c, float), np.full(3, 0.1)), gain=0.02)
     for i, c in enumerate(
         [[-0.137, 0.148, 0.011], [-0.137, 0.268, 0.011], [-0.137, 0.268, 0.131], [-0.137, 0.148, 0.131]]
     )

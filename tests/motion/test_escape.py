@@ -10,8 +10,10 @@ from hypothesis import strategies as st
 from random_scenes import random_obstacles
 
 from motion.avoidance import Obstacle
-from motion.escape import EDGE_LEVEL, EscapePlanner, past_all, segments_free
+from motion.errors import GeneratorError
+from motion.escape import EscapePolicy, Log, Retarget
 from motion.generator import Dynamics, Generator, GeneratorOptions
+from motion.roadmap import EDGE_LEVEL, past_all, segments_free
 from motion.superellipsoid import Superellipsoid
 
 # The random suite's dynamics (pipeline.evaluation.suite): faster than the paper's simulation, short tests.
@@ -24,7 +26,7 @@ def sphere_wall() -> list[Obstacle]:
     return [
         Obstacle(
             f"w{i}{j}",
-            Superellipsoid([-0.1, 0.09 * (i - 1), 0.3 + 0.09 * (j - 1)], [0.07, 0.07, 0.07]),
+            Superellipsoid(np.array([-0.1, 0.09 * (i - 1), 0.3 + 0.09 * (j - 1)]), np.full(3, 0.07)),
             gain=0.02,
             eta=0.1,
         )
@@ -68,14 +70,14 @@ def test_segment_check_finds_the_exact_minimum_level(seed):
 def test_roadmap_path_leaves_the_trap_along_free_segments_past_every_obstacle():
     gen = stalled(sphere_wall())
     shapes = [o.shape for o in gen.obstacles]
-    path = EscapePlanner(gen, gen.options).plan()
+    path = EscapePolicy(gen.options).plan(gen.observation())
     assert path is not None and len(path) >= 2
     np.testing.assert_array_equal(path[0], gen.position)
     assert segments_free(shapes, path[:-1], path[1:], 1.0).all()
     assert segments_free(shapes, path[1:-1], path[2:], EDGE_LEVEL).all()
     assert past_all(shapes, path[-1:], TARGET)[0] and not past_all(shapes, path[:1], TARGET)[0]
     assert segments_free(shapes, path[-1:], TARGET[None, :], EDGE_LEVEL)[0]
-    again = EscapePlanner(gen, gen.options).plan()
+    again = EscapePolicy(gen.options).plan(gen.observation())
     np.testing.assert_array_equal(path, again)  # seeded: the same plan
 
 
@@ -94,7 +96,7 @@ def test_trap_is_escaped_by_pursuing_free_sub_targets_then_the_target_with_its_o
             assert all(o.shape.level(np.array(e["target"])) > 1.0 for o in obstacles)
     np.testing.assert_array_equal(gen.current_target, gen.target)
     assert gen.status == "reached"
-    assert np.allclose(gen._gain, [o.gain for o in obstacles])  # the scene's own gains again
+    assert gen.gains == {o.id: o.gain for o in obstacles}  # the scene's own gains again
 
 
 def test_escapes_are_bounded_when_the_target_is_walled_in():
@@ -115,9 +117,9 @@ def test_escapes_are_bounded_when_the_target_is_walled_in():
 
 
 def test_escape_options_are_checked():
-    with pytest.raises(ValueError, match="follow_gain_scale"):
+    with pytest.raises(GeneratorError, match="follow_gain_scale"):
         GeneratorOptions(follow_gain_scale=0.0)
-    with pytest.raises(ValueError, match="max_escapes"):
+    with pytest.raises(GeneratorError, match="max_escapes"):
         GeneratorOptions(max_escapes=-1)
 
 
@@ -133,3 +135,29 @@ def test_escape_budget_is_per_target():
     gen.set_target(TARGET + [0.0, 0.0, 0.01])  # still inside the cage: trapped again
     gen.run(30_000, record=False)
     assert gen.escapes == 4
+
+
+def test_the_policy_only_returns_actions_and_never_touches_the_generator():
+    """The escape observes a snapshot and returns actions; the generator stays unchanged until
+    it applies them."""
+    gen = stalled(sphere_wall())
+    policy = EscapePolicy(gen.options)
+    obs = gen.observation()
+    before = (gen.position, gen.current_target, gen.gains, len(gen.events))
+    actions = []
+    for _ in range(40):  # 2 s of 50 ms looks at a stalled point
+        actions += policy.update(obs, 0.05)
+        if actions:
+            break
+    assert isinstance(actions[0], Retarget) and actions[0].target is None and actions[0].gain_scale == 4.0
+    assert (
+        isinstance(actions[1], Log)
+        and actions[1].kind == "escape"
+        and actions[1].fields["strategy"] == "gains"
+    )
+    after = (gen.position, gen.current_target, gen.gains, len(gen.events))
+    np.testing.assert_array_equal(before[0], after[0])
+    np.testing.assert_array_equal(before[1], after[1])
+    assert before[2:] == after[2:]
+    with pytest.raises(AttributeError):
+        obs.position = np.zeros(3)  # frozen snapshot

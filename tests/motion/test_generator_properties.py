@@ -1,5 +1,6 @@
-"""Property tests over random scenes: the generated motion never enters an obstacle, with or
-without events, at 1 ms and 10 ms steps; with no events the Lyapunov function never increases."""
+"""Property tests over random scenes: the generated motion (recorded positions and the segments
+between them) never enters an obstacle, with or without events, at 1 ms and 10 ms steps; with no
+events the Lyapunov function never increases."""
 
 from __future__ import annotations
 
@@ -10,14 +11,20 @@ from hypothesis import strategies as st
 from random_scenes import free_point, random_obstacles
 
 from motion.generator import Generator, GeneratorError, GeneratorOptions
+from motion.roadmap import segments_free
 
 SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def assert_outside(obstacles, positions):
+    """Every recorded position and every segment between consecutive ones outside every obstacle
+    (the segments by the exact convex minimum of motion.roadmap.segments_free)."""
     for o in obstacles:
         levels = o.shape.level(positions)
         assert levels.min() > 1.0, f"entered obstacle {o.id}: level {levels.min()}"
+    if obstacles and len(positions) > 1:
+        free = segments_free([o.shape for o in obstacles], positions[:-1], positions[1:], 1.0)
+        assert free.all(), f"segment {np.flatnonzero(~free)[0]} crosses an obstacle"
 
 
 @pytest.mark.parametrize("dt", [0.001, 0.01])

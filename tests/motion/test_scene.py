@@ -45,18 +45,24 @@ def test_defaults_are_filled():
 @pytest.mark.parametrize(
     "data, message",
     [
-        (with_(["colour"], 1), r"unknown key\(s\) \['colour'\]"),
+        (with_(["colour"], 1), "scene.json: colour: unknown field"),
         (with_(["space"], "cartesian"), "space: expected 'task' or 'joint'"),
-        (with_(["start"], [0, 0]), "start: expected 3 values"),
-        (with_(["target"], [0, float("nan"), 0]), "target: contains NaN"),
-        (with_(["obstacles", 0, "semi_axes"], [0.1, -0.1, 0.1]), "obstacle 'a': semi_axes: must all be > 0"),
-        (with_(["obstacles", 0, "center"], [0.5, 0.3]), "obstacle 'a': center: expected 3 values"),
-        (with_(["obstacles", 0, "m"], 0.5), "obstacle 'a': m: must be >= 1"),
-        (with_(["obstacles", 0, "radius"], 0.5), r"obstacles\[0\]: unknown key"),
+        (with_(["start"], [0, 0]), "scene.json: start: expected 3 numbers, got 2"),
+        (
+            with_(["target"], [0, float("nan"), 0]),
+            r"scene.json: target\[1\]: expected a finite number, got nan",
+        ),
+        (
+            with_(["obstacles", 0, "semi_axes"], [0.1, -0.1, 0.1]),
+            r"obstacle 'a': semi_axes\[1\]: expected a number > 0, got -0.1",
+        ),
+        (with_(["obstacles", 0, "center"], [0.5, 0.3]), "obstacle 'a': center: expected 3 numbers, got 2"),
+        (with_(["obstacles", 0, "m"], 0.5), "obstacle 'a': m: expected a number >= 1, got 0.5"),
+        (with_(["obstacles", 0, "radius"], 0.5), r"obstacles\[0\]: radius: unknown field"),
         (with_(["obstacles", 0, "center"], [0.0, 0.0, 0.0]), "start .* is inside or on obstacle 'a'"),
         (with_(["obstacles", 0, "center"], [1.0, 0.05, 0.0]), "target .* is inside or on obstacle 'a'"),
-        (with_(["dynamics"], {"alpha": 8.5, "gamma": 1}), r"dynamics: unknown key\(s\) \['gamma'\]"),
-        (with_(["dt"], 0), "dt: must be > 0"),
+        (with_(["dynamics"], {"alpha": 8.5, "gamma": 1}), "dynamics: gamma: unknown field"),
+        (with_(["dt"], 0), "dt: expected a number > 0, got 0"),
     ],
 )
 def test_bad_scenes_are_rejected_with_a_message_naming_the_field(data, message):

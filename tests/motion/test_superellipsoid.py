@@ -36,7 +36,7 @@ def test_contains_and_volume():
     sphere = Superellipsoid([0, 0, 0], [2, 2, 2])
     assert sphere.contains([[0, 0, 1.9], [0, 0, 2.1]]).tolist() == [True, False]
     assert sphere.volume() == pytest.approx(4 / 3 * np.pi * 8)
-    box_like = Superellipsoid([0, 0, 0], [1, 1, 1], 50.0)
+    box_like = Superellipsoid([0, 0, 0], [1, 1, 1], 20.0)  # EXPONENT_MAX: the boxiest valid shape
     assert box_like.volume() == pytest.approx(8.0, rel=0.05)
 
 
@@ -58,9 +58,9 @@ def test_dict_round_trip_and_quaternion_round_trip():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(center=[0, 0], semi_axes=[1, 1, 1]), "semi_axes: expected 2 values"),
-        (dict(center=[0, 0, 0], semi_axes=[1, 0, 1]), "must all be > 0"),
-        (dict(center=[0, np.nan, 0], semi_axes=[1, 1, 1]), "NaN"),
+        (dict(center=[0, 0], semi_axes=[1, 1, 1]), "semi_axes: expected 2 numbers"),
+        (dict(center=[0, 0, 0], semi_axes=[1, 0, 1]), r"semi_axes\[1\]: expected a number >= 0.001"),
+        (dict(center=[0, np.nan, 0], semi_axes=[1, 1, 1]), r"center\[1\]: expected a finite number, got nan"),
         (dict(center=[0, 0, 0], semi_axes=[1, 1, 1], exponent=0.5), "m: "),
         (dict(center=[0, 0], semi_axes=[1, 1], rotation=[[1, 1], [0, 1]]), "orthonormal"),
     ],
