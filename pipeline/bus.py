@@ -97,15 +97,16 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def bus_from_args(args: argparse.Namespace, node: str) -> Bus:
-    """Open the Bus of ``node`` from :func:`add_bus_arguments` options, with the node's defaults."""
+def bus_from_args(args: argparse.Namespace, node: str, *, alive: bool = True) -> Bus:
+    """Open the Bus of ``node`` from :func:`add_bus_arguments` options, with the node's defaults
+    (``alive=False``: the node declares its token itself when ready, :meth:`Bus.declare_alive`)."""
     listen, connect = DEFAULT_ENDPOINTS.get(node, OTHER_ENDPOINTS)
     if args.zenoh_config:
         listen, connect = [], []
     listen = args.listen if args.listen is not None else listen
     connect = args.connect if args.connect is not None else connect
     config = zenoh_config(listen, connect, args.zenoh_config)
-    return Bus(config, Keys(args.prefix), node)
+    return Bus(config, Keys(args.prefix), node, alive=alive)
 
 
 def _log_error(where: str, exc: BaseException) -> None:
@@ -115,10 +116,13 @@ def _log_error(where: str, exc: BaseException) -> None:
 class Bus:
     """One Zenoh session of a node, with a liveliness token ``<prefix>/alive/<node>``.
 
-    Callbacks run on Zenoh's threads: keep them short (copy the payload, hand it over); an
-    exception in a callback is printed and swallowed so one bad message never stops delivery."""
+    The token means "ready": with ``alive=False`` it is declared only by :meth:`declare_alive`,
+    which a node calls once its subscribers and queryables are up (a message sent when the token
+    appears is then never lost). Callbacks run on Zenoh's threads: keep them short (copy the
+    payload, hand it over); an exception in a callback is printed and swallowed so one bad message
+    never stops delivery."""
 
-    def __init__(self, config: Any, keys: Keys, node: str) -> None:
+    def __init__(self, config: Any, keys: Keys, node: str, *, alive: bool = True) -> None:
         import zenoh
 
         self.keys = keys
@@ -131,7 +135,29 @@ class Bus:
         self._publishers: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._closed = False
-        self._declared.append(self.session.liveliness().declare_token(keys.alive(node)))
+        self._alive = False
+        self.callback_priority = 0  # > 0: subscriber callbacks run at this SCHED_FIFO priority
+        self._raised: set[int] = set()
+        if alive:
+            self.declare_alive()
+
+    def declare_alive(self) -> None:
+        """Declare the node's liveliness token (idempotent): call it when the node is ready."""
+        if not self._alive:
+            self._alive = True
+            self.declare_token(self.keys.alive(self.node))
+
+    def declare_token(self, key: str) -> None:
+        """A liveliness token on ``key``, undeclared by :meth:`close` (or when the process dies)."""
+        self._declared.append(self.session.liveliness().declare_token(key))
+
+    def tokens(self, key: str, timeout: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens matching ``key`` present now."""
+        return sorted(
+            str(r.ok.key_expr)
+            for r in self.session.liveliness().get(key, timeout=timeout)
+            if r.ok is not None
+        )
 
     # -- publish / subscribe ----------------------------------------------------------------------
     def publisher(self, key: str, *, express: bool = True) -> Any:
@@ -163,10 +189,24 @@ class Bus:
             time.sleep(0.005)
         return True
 
+    def _raise_thread(self) -> None:
+        """Zenoh's delivery thread to SCHED_FIFO at ``callback_priority`` (once per thread): a
+        callback preempted by another process while it holds the GIL would stall a real-time loop
+        of this process for a whole scheduler slice (priority inversion)."""
+        import os
+
+        self._raised.add(threading.get_ident())
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.callback_priority))
+        except (AttributeError, PermissionError, OSError):
+            pass  # not allowed: the callbacks run at normal priority
+
     def subscribe(self, key: str, callback: Callable[[bytes, str], None]) -> Any:
         """Call ``callback(payload, key)`` for every sample on ``key`` (wildcards allowed)."""
 
         def on_sample(sample: Any) -> None:
+            if self.callback_priority > 0 and threading.get_ident() not in self._raised:
+                self._raise_thread()
             try:
                 callback(sample.payload.to_bytes(), str(sample.key_expr))
             except Exception as exc:  # never let a bad message kill Zenoh's delivery thread
@@ -215,6 +255,21 @@ class Bus:
                 _log_error("liveliness", exc)
 
         sub = self.session.liveliness().declare_subscriber(self.keys.alive_all, on_sample, history=True)
+        self._declared.append(sub)
+        return sub
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]) -> Any:
+        """Call ``callback(token key, alive)`` when a token matching ``key`` appears or disappears
+        (the present ones too)."""
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            try:
+                callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception as exc:
+                _log_error("liveliness", exc)
+
+        sub = self.session.liveliness().declare_subscriber(key, on_sample, history=True)
         self._declared.append(sub)
         return sub
 

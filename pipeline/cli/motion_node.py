@@ -61,6 +61,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --external: hold when the joint state is older, s",
     )
     parser.add_argument(
+        "--max-set-age",
+        type=float,
+        default=0.5,
+        help="obstacle sets older than this (by stamp, else sent) are not applied, s (default: 0.5)",
+    )
+    parser.add_argument(
+        "--max-command-gap",
+        type=float,
+        default=0.05,
+        help="with --external: hold when a measured joint is further than this from its command, rad",
+    )
+    parser.add_argument(
+        "--avoid", choices=("tool",), default="tool", help="what avoids obstacles (default: the tool point)"
+    )
+    parser.add_argument(
         "--state-rate", type=float, default=20.0, help="state messages per second (default: 20)"
     )
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
@@ -80,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     from motion.generator import Dynamics
     from pipeline.bus import BusError, bus_from_args
     from pipeline.errors import NodeError
-    from pipeline.nodes.motion_node import DEFAULT_START_DEG, MotionNodeConfig, run_motion_node
+    from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
+    from pipeline.nodes.motion_node import run_motion_node
     from pipeline.nodes.process import stop_on_signals, write_summary
     from pipeline.protocol import ProtocolError
     from pipeline.recording import RecordingError, open_recording
@@ -97,6 +113,9 @@ def run(args: argparse.Namespace) -> int:
             move_tolerance=args.move_tolerance,
             external=args.external,
             joint_state_timeout=args.joint_state_timeout,
+            max_set_age=args.max_set_age,
+            max_command_gap=args.max_command_gap,
+            avoid=args.avoid,
             state_rate=args.state_rate,
             duration=args.duration,
             exit_when_reached=args.exit_when_reached,
@@ -104,9 +123,7 @@ def run(args: argparse.Namespace) -> int:
             recover=not args.no_recover,
             realtime=not args.no_realtime,
         )
-        if not (args.rate > 0 and args.state_rate > 0):
-            raise NodeError("--rate and --state-rate must be > 0")
-        bus = bus_from_args(args, "motion")
+        bus = bus_from_args(args, "motion", alive=False)
     except (NodeError, BusError, ProtocolError, ValueError) as exc:
         print(f"ppc motion-node: {exc}", file=sys.stderr)
         return 2

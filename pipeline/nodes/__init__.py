@@ -2,7 +2,8 @@
 (frames to obstacle sets), their process plumbing, and ``ppc run`` launching both."""
 
 from pipeline.nodes.launch import RunOptions, run_pipeline
-from pipeline.nodes.motion_node import MotionNode, MotionNodeConfig
+from pipeline.nodes.motion_config import MotionNodeConfig
+from pipeline.nodes.motion_node import MotionNode
 from pipeline.nodes.perception_node import PerceptionNode, PerceptionNodeConfig
 
 __all__ = [

@@ -10,6 +10,7 @@ import threading
 from typing import Any
 
 from pipeline.bus import add_bus_arguments
+from pipeline.cli.options import add_rerun_argument
 
 
 def add_node_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,9 +18,7 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--epoch", type=float, help="Unix time of t = 0 in the recording (shared by the processes of a run)"
     )
-    parser.add_argument(
-        "--rerun", default="off", help="save:PATH.rrd | spawn | connect:URL | off (default: off)"
-    )
+    add_rerun_argument(parser)  # the one --rerun of every command (pipeline.cli.options)
     parser.add_argument("--recording-id", help="Rerun recording id (the processes of one run share it)")
     parser.add_argument("--summary", metavar="FILE", help="write the summary JSON here")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")

@@ -40,6 +40,11 @@ class Keys:
         return f"{self.prefix}/state"
 
     @property
+    def perception_state(self) -> str:
+        """perception -> anyone: the perception node's state (queryable: the latest state)."""
+        return f"{self.prefix}/perception/state"
+
+    @property
     def joint_command(self) -> str:
         """motion -> robot driver."""
         return f"{self.prefix}/joint_command"
@@ -60,6 +65,14 @@ class Keys:
     def alive(self, node: str) -> str:
         """Liveliness token of a node (``perception``, ``motion`` ...)."""
         return f"{self.prefix}/alive/{_chunk('node', node)}"
+
+    def driver(self, instance: str) -> str:
+        """Liveliness token of the motion node driving this prefix (one instance at a time)."""
+        return f"{self.prefix}/driver/{_chunk('instance', instance)}"
+
+    @property
+    def drivers(self) -> str:
+        return f"{self.prefix}/driver/*"
 
     @property
     def alive_all(self) -> str:

@@ -10,16 +10,16 @@ import textwrap
 import time
 
 import numpy as np
+from node_peer import shape
 
 from motion.avoidance import Obstacle
-from motion.superellipsoid import Superellipsoid
 from pipeline.bus import Bus, zenoh_config
 from pipeline.protocol import JointCommand, JointState, Keys, ObstacleSet, State, Target
 
 START_EE = np.array([0.5032, 0.0, 0.4641])  # tool position at the default start joints
 TARGET = (0.45, -0.35, 0.2)
-TABLE = Obstacle("table", Superellipsoid([0.5, 0.0, -0.1], [1.5, 1.5, 0.1], 2.0), gain=0.01)
-BOX = Obstacle("box", Superellipsoid([0.48, -0.18, 0.3], [0.05, 0.05, 0.08], 2.0), gain=0.1)
+TABLE = Obstacle("table", shape([0.5, 0.0, -0.1], [1.5, 1.5, 0.1], 2.0), gain=0.01)
+BOX = Obstacle("box", shape([0.48, -0.18, 0.3], [0.05, 0.05, 0.08], 2.0), gain=0.1)
 
 
 def motion_argv(listen: int, connect: int, *extra: str) -> list[str]:
@@ -167,7 +167,7 @@ def test_plain_client_malformed_messages_restart_and_safe_stop(ports, procs) -> 
 
         # 3. a new obstacle around the current position: stop safely and say so; resume without it
         here = peer.states[-1].ee_position
-        trap = Obstacle("trap", Superellipsoid(here, [0.05, 0.05, 0.05], 1.0))
+        trap = Obstacle("trap", shape(here, [0.05, 0.05, 0.05], 1.0))
         st = peer.wait_state(lambda s: s.status == "stopped", publish=(TABLE, BOX, trap))
         assert "trap" in st.detail and "inside" in st.detail
         assert "trap" not in st.obstacles and "box" in st.obstacles  # the others stay avoided

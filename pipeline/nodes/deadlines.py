@@ -1,0 +1,130 @@
+"""A fixed-rate schedule for the control loop, with the figures a client needs to trust it.
+
+A cycle is scheduled every ``period`` s. Its *lateness* is how far its start falls behind its
+scheduled time; it *misses its deadline* when its work ends after the next cycle's scheduled start
+(the next cycle then covers the periods skipped, so the motion keeps real time). Figures: cycles,
+missed deadlines and their fraction, worst lateness since start, and over the last ``window``
+cycles the measured mean period, median and p99 lateness. Memory is fixed at construction (a ring
+of ``window`` floats, touched once), so a soak of hours costs nothing more than its first second.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+WINDOW = 1 << 16  # cycles kept for percentiles (~65 s at 1 kHz)
+
+
+class Deadlines:
+    """Fixed-rate schedule with measurement (seconds)."""
+
+    def __init__(self, period: float, busy_wait: float, window: int = WINDOW) -> None:
+        self.period = period
+        self.busy_wait = busy_wait
+        self.next = time.perf_counter()
+        self._lateness = np.full(window, np.nan)  # s, ring; filled now so RSS does not creep later
+        self._starts = np.full(window, np.nan)  # s, perf_counter at each cycle start
+        self.cycles = 0
+        self.missed = 0  # cycles whose work ended after the next cycle's scheduled start
+        self.skipped = 0  # periods skipped to catch up
+        self.worst_lateness = 0.0  # s, since start
+        self.between = True  # the loop is between two cycles (its work done, waiting for the next)
+
+    def wait(self) -> None:
+        """Sleep until the next scheduled start."""
+        while True:
+            left = self.next - time.perf_counter()
+            if left <= 0:
+                break
+            if left > self.busy_wait:
+                time.sleep(left - self.busy_wait)
+            # the last stretch: yield the GIL but do not sleep (sleep overshoots by ~60-100 us)
+            elif left > 0:
+                time.sleep(0)
+        now = time.perf_counter()
+        self.between = False
+        late = now - self.next
+        i = self.cycles % self._lateness.size
+        self._lateness[i] = late
+        self._starts[i] = now
+        self.worst_lateness = max(self.worst_lateness, late)
+        self.cycles += 1
+
+    def done(self) -> int:
+        """End of a cycle: schedule the next; returns how many periods the next cycle must cover (1
+        normally, more after a missed deadline: the motion keeps real time)."""
+        now = time.perf_counter()
+        self.between = True
+        self.next += self.period
+        if now <= self.next:
+            return 1
+        self.missed += 1
+        behind = int(math.ceil((now - self.next) / self.period))
+        self.skipped += behind
+        self.next += behind * self.period
+        return 1 + behind
+
+    def wait_quiet(self, need: float, max_wait: float = 0.003) -> None:
+        """From another thread, before a long call that holds the GIL (``json.loads`` of a large
+        set): wait, at most ``max_wait`` s, until the loop is between cycles with ``need`` s (capped
+        at 80 % of a period) before its next start, so that the call does not delay a cycle."""
+        need = min(need, 0.8 * self.period)
+        end = time.perf_counter() + max_wait
+        while time.perf_counter() < end:
+            if self.between and self.next - time.perf_counter() >= need:
+                return
+            time.sleep(0.00005)
+
+    def _recent(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Lateness and start times of the last ``n`` cycles, oldest first."""
+        size = self._lateness.size
+        n = min(n, self.cycles, size)
+        idx = (self.cycles - n + np.arange(n)) % size
+        return self._lateness[idx], self._starts[idx]
+
+    def figures(self, recent: int = 1000) -> dict[str, float]:
+        """What ``ppc/state`` carries as ``loop`` (ms, counts): cheap enough for every state."""
+        late, starts = self._recent(recent)
+        period = float(np.mean(np.diff(starts))) if starts.size > 1 else self.period
+        return {
+            "rate_hz": 1.0 / self.period,
+            "period_ms": period * 1e3,
+            "cycles": float(self.cycles),
+            "missed_deadlines": float(self.missed),
+            "missed_fraction": self.missed / max(self.cycles, 1),
+            "worst_lateness_ms": self.worst_lateness * 1e3,
+            "lateness_ms_p99": float(np.percentile(late, 99)) * 1e3 if late.size else 0.0,
+        }
+
+    def stats(self) -> dict[str, float]:
+        """The summary's figures (us) over the last ``window`` cycles, plus the totals."""
+        late, _ = self._recent(self._lateness.size)
+        lat = late * 1e6
+        periods = np.diff(lat) + self.period * 1e6 if lat.size > 1 else np.zeros(1)
+        jitter = np.abs(periods - self.period * 1e6)
+        return {
+            "cycles": int(self.cycles),
+            "missed_deadlines": int(self.missed),
+            "missed_fraction": float(self.missed / max(self.cycles, 1)),
+            "worst_lateness_us": float(self.worst_lateness * 1e6),
+            "lateness_us_median": float(np.median(lat)) if lat.size else 0.0,
+            "lateness_us_p99": float(np.percentile(lat, 99)) if lat.size else 0.0,
+            "period_jitter_us_median": float(np.median(jitter)),
+            "period_jitter_us_p99": float(np.percentile(jitter, 99)),
+        }
+
+
+def set_realtime(priority: int) -> bool:
+    """SCHED_FIFO at ``priority`` for the calling thread (0: back to normal). False if not allowed."""
+    try:
+        if priority > 0:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return True
+    except (AttributeError, PermissionError, OSError):
+        return False
