@@ -11,7 +11,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from pipeline.nodes.process import add_node_arguments
 
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--dataset", metavar="PATH", help="recorded dataset (folder format or TUM RGB-D)")
+    src.add_argument(
+        "--dataset", metavar="PATH", help="recorded dataset (folder format, TUM RGB-D or a ROS bag)"
+    )
     src.add_argument(
         "--rgbd-key", metavar="KEY", help="live frames on this key expression (e.g. ppc/rgbd/**)"
     )
@@ -23,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--linger",
         type=float,
-        default=0.0,
-        help="after the data ends, keep publishing the last set for this long, s (inf: until stopped)",
+        default=float("inf"),  # started by hand, the motion node keeps its obstacles (issue 12)
+        help="after the data ends, keep publishing the last set for this long, s (default: inf, until stopped)",
     )
     parser.add_argument(
         "--robot-pose",
@@ -38,13 +40,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object-gain", type=float, default=0.1, help="kh of the objects (default: 0.1)")
     parser.add_argument("--eta", type=float, default=0.1, help="eta of every obstacle (default: 0.1)")
     parser.add_argument("--stride", type=int, default=1, help="process every STRIDE-th pixel (default: 1)")
+    from pipeline.cli.self_filter_options import add_self_filter_arguments
+
+    g = add_self_filter_arguments(parser)
+    g.add_argument(
+        "--joints",
+        default="auto",
+        choices=("auto", "joint_state", "state", "none"),
+        help="live joint positions of frames without their own: the driver's joint_state, the motion "
+        "node's state, or auto (joint_state, else state; default)",
+    )
+    g.add_argument(
+        "--joint-max-age",
+        type=float,
+        default=0.1,
+        help="a joint sample farther than this from a frame's stamp is not used, s (default: 0.1)",
+    )
+    from perception.bag_options import add_bag_arguments  # ROS bags: --color-topic, --depth-topic, ...
+
+    add_bag_arguments(parser)
     add_node_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
     import sys
 
+    from perception.bag_options import bag_options
+    from perception.errors import PerceptionError
     from pipeline.bus import BusError, bus_from_args
+    from pipeline.cli.self_filter_options import self_filter_config
     from pipeline.errors import NodeError
     from pipeline.nodes.perception_node import PerceptionNode, PerceptionNodeConfig
     from pipeline.nodes.process import stop_on_signals, write_summary
@@ -57,14 +82,21 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rate is not None and not args.rate > 0:
         return err("--rate must be > 0")
+    if not math.isfinite(args.joint_max_age) or not args.joint_max_age > 0:
+        return err(f"--joint-max-age must be a number of seconds > 0, got {args.joint_max_age}")
+    try:
+        filter_config = self_filter_config(args, tuple(args.robot_pose))
+    except PerceptionError as exc:
+        return err(str(exc))
     config = PerceptionNodeConfig(
         dataset=args.dataset, rgbd_key=args.rgbd_key, rate=args.rate, frames=args.frames, loop=args.loop,
         linger=args.linger, robot_pose=tuple(args.robot_pose), table_gain=args.table_gain,
         object_gain=args.object_gain, eta=args.eta, stride=args.stride, epoch=args.epoch,
+        self_filter=filter_config, joints=args.joints, joint_max_age=args.joint_max_age, bag=bag_options(args),
     )  # fmt: skip
     stop = stop_on_signals()
     try:
-        bus = bus_from_args(args, "perception")
+        bus = bus_from_args(args, "perception", alive=False)  # the node declares it when ready
     except (BusError, ProtocolError) as exc:
         return err(str(exc))
     try:
@@ -79,13 +111,13 @@ def run(args: argparse.Namespace) -> int:
 
         warm_up()  # compile the numba kernels before the first frame is due
         node = PerceptionNode(bus, recording, config)
-        node.start()
+        node.start()  # subscribers and queryables, then the liveliness token
         print(f"ppc perception-node: publishing on {bus.keys.obstacles}", file=sys.stderr, flush=True)
         if config.dataset:
             node.run_dataset(stop)
         else:
             node.run_live(stop)
-    except NodeError as exc:
+    except (NodeError, PerceptionError) as exc:
         code = err(str(exc))
     finally:
         recording.close()

@@ -10,6 +10,14 @@ objects on it are within the LWR4+'s reach.
 
 Replay: frames at their recorded stamps (or ``rate``), optionally a subset, looped, and the last set
 re-published for ``linger`` seconds after the data ends (a static scene stays as last seen).
+
+Self-filter (perception.self_filter): the robot's body is removed at each frame's joint positions:
+the frame's own (``frames.json``), else those at its stamp from ``<prefix>/joint_state`` (the
+driver) or the motion node's ``<prefix>/state`` (:mod:`pipeline.nodes.joint_track`); a replayed
+frame is matched to the time it is perceived (the arm the motion node simulates in ``ppc run``).
+Each set carries the frame's perception warnings; ``<prefix>/perception/state`` reports the
+node's counts (:class:`pipeline.protocol.perception_state.PerceptionState`). The liveliness token
+is declared by :meth:`PerceptionNode.start` once every subscriber and queryable is up.
 """
 
 from __future__ import annotations
@@ -18,7 +26,7 @@ import math
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,10 +34,17 @@ from numpy.typing import NDArray
 
 import pipeline.recording as R
 from motion.avoidance import Obstacle
+from perception.self_filter import SelfFilter, SelfFilterConfig, perceive_filtered, placement
 from pipeline.bus import Bus
 from pipeline.errors import NodeError
+from pipeline.nodes.joint_track import SOURCES, JointTrack
 from pipeline.protocol import ObstacleSet, ProtocolError, RGBDMessage
+from pipeline.protocol.obstacles import MAX_WARNING_CHARS, MAX_WARNINGS
+from pipeline.protocol.perception_state import PerceptionState
 from pipeline.recording import Recording
+
+JOINT_CHOICES = ("auto", "joint_state", "state", "none")  # where live joint positions come from
+STATE_PERIOD = 0.05  # s, least interval between perception states while frames are only rejected
 
 
 @dataclass
@@ -53,19 +68,14 @@ class PerceptionNodeConfig:
     eta: float = 0.1
     stride: int = 1  # perception processing stride (pixels)
     epoch: float | None = None  # Unix time of t = 0 in the recording
+    self_filter: SelfFilterConfig | None = None  # the robot's body removed (None: the defaults)
+    joints: str = "auto"  # live joints: "auto" (joint_state, else state), "joint_state", "state", "none"
+    joint_max_age: float = 0.1  # s, a joint sample this far from a frame's stamp is not used
+    bag: Any = None  # perception.bag.BagOptions when the dataset is a ROS bag (topics, base frame)
 
-
-def placement(robot_pose: tuple[float, float, float]) -> NDArray[np.float64]:
-    """T_base_table (4x4): table frame -> robot base frame, for a base at (x, y) m with yaw (deg)
-    about the table's z axis, on the table top (z = 0)."""
-    x, y, yaw = robot_pose
-    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-    T_table_base = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-    R_ = T_table_base[:3, :3]
-    out = np.eye(4)
-    out[:3, :3] = R_.T
-    out[:3, 3] = -R_.T @ T_table_base[:3, 3]
-    return out
+    def filter_config(self) -> SelfFilterConfig:
+        """The self-filter's settings, the robot standing at ``robot_pose`` on tables without a pose."""
+        return replace(self.self_filter or SelfFilterConfig(), robot_pose=tuple(self.robot_pose))  # type: ignore[arg-type]
 
 
 def parse_frames(spec: str | None, n: int) -> list[int]:
@@ -97,45 +107,95 @@ class Perceived:
 
 
 class PerceptionNode:
-    """Perceive frames and publish them; :meth:`run_dataset` or :meth:`run_live`."""
+    """Perceive frames and publish them: :meth:`start`, then :meth:`run_dataset` or :meth:`run_live`."""
 
     def __init__(
         self, bus: Bus, recording: Recording, config: PerceptionNodeConfig, perceiver: Any = None
     ) -> None:
         from perception.perceive import Perceiver, PerceptionConfig
 
+        if config.joints not in JOINT_CHOICES:
+            raise NodeError(f"--joints {config.joints!r}: expected one of {', '.join(JOINT_CHOICES)}")
         self.bus = bus
         self.rec = recording
         self.config = config
         self.keys = bus.keys
         self.perceiver = perceiver or Perceiver(PerceptionConfig(stride=max(1, config.stride)))
         self.T_place = placement(config.robot_pose)
+        filter_config = config.filter_config()
+        self.self_filter = SelfFilter(filter_config) if filter_config.enabled else None
+        self.joint_names: tuple[str, ...] = ()
+        self.track: JointTrack | None = None
+        if self.self_filter is not None and config.joints != "none":
+            robot = self.self_filter.model()  # loaded now: a wrong model stops the node at start
+            sources = SOURCES if config.joints == "auto" else (config.joints,)
+            self.joint_names = robot.joint_names
+            self.track = JointTrack(robot.nq, config.joint_max_age, sources)
         self._latest: bytes | None = None
+        self._latest_state: bytes | None = None
         self._seq = 0
+        self._state_seq = 0
+        self._state_sent = 0.0
+        self._state_due = False  # a state change not yet published (rate limit)
+        self._state_lock = threading.Lock()
         self._epoch = time.time() if config.epoch is None else config.epoch
         self.published = 0
         self.failed: list[str] = []
         self.counts: list[int] = []  # obstacles per perceived frame (table included)
         self.frames_done = 0
         self.perceive_ms: list[float] = []
+        self.dropped = 0
+        self.rejected: dict[str, int] = {}  # RGB-D messages rejected, by reason
+        self.warned_frames = 0
+        self.joint_sources: dict[str, int] = {}  # perceived frames by where their joints came from
         self._last: Perceived | None = None
+        self._last_joints = "off" if self.self_filter is None else "none"
+        self._live: list[RGBDMessage | None] = [None]
+        self._arrived = threading.Event()
 
     def start(self) -> None:
+        """Declare queryables and subscribers, then the liveliness token: a client that sees
+        ``<prefix>/alive/perception`` can send a frame at once and it is received."""
         self.bus.serve_latest(self.keys.obstacles, lambda: self._latest)
-        if self.rec.enabled:
-            self._recorded_camera = False
+        self.bus.serve_latest(self.keys.perception_state, lambda: self._latest_state)
+        if self.track is not None:
+            for source in self.track.sources:  # "joint_state", "state": keys of the same names
+                self.bus.subscribe(getattr(self.keys, source), self.track.subscriber(source))
+        if not self.config.dataset:
+            self.bus.subscribe(self.config.rgbd_key or self.keys.rgbd, self._on_frame)
+        self.publish_state(force=True)
+        self.bus.declare_alive()
 
     # -- one frame -------------------------------------------------------------------------------
-    def perceive(self, frame: Any) -> Perceived | None:
+    def _joints(self, frame: Any, live: bool) -> None:
+        """Give the frame the robot's joints at its stamp (live) or now (replay), when it has none."""
+        if self.self_filter is None:
+            self._last_joints = "off"
+            return
+        if frame.joint_positions is not None:
+            self._last_joints = "frame"
+            return
+        found = None if self.track is None else self.track.at(frame.stamp if live else time.time())
+        if found is None:
+            self._last_joints = "none"
+            return
+        q, source = found
+        frame.joint_positions = dict(zip(self.joint_names, map(float, q)))
+        frame.robot = frame.robot or self.self_filter.config.robot
+        self._last_joints = source
+
+    def perceive(self, frame: Any, live: bool = False) -> Perceived | None:
         """Perceive one frame; a bad frame is reported and skipped (None)."""
         from perception.errors import PerceptionError
         from perception.perceive import to_frame
 
+        self._joints(frame, live)
         try:
-            result = self.perceiver.perceive(frame)
+            result = perceive_filtered(self.perceiver, frame, self.self_filter)
         except PerceptionError as exc:
             self.failed.append(str(exc))
             print(f"ppc perception-node: skipping frame {frame.index}: {exc}", file=sys.stderr, flush=True)
+            self.publish_state(force=True)
             return None
         self.perceive_ms.append(float(result.timings.get("total", 0.0)))
         T = None if result.pose_source == "given" else self.T_place
@@ -148,16 +208,20 @@ class PerceptionNode:
         T_base_camera = result.T_base_camera if T is None else T @ result.T_base_camera
         self.counts.append(len(obstacles))
         self.frames_done += 1
+        self.warned_frames += bool(result.warnings)
+        self.joint_sources[self._last_joints] = self.joint_sources.get(self._last_joints, 0) + 1
         return Perceived(frame, result, tuple(obstacles), T_base_camera, T)
 
     def publish(self, p: Perceived) -> bytes:
-        """Publish a frame's obstacle set (and keep it for the queryable)."""
+        """Publish a frame's obstacle set with its warnings (and keep it for the queryable)."""
+        warnings = tuple(w[:MAX_WARNING_CHARS] for w in p.result.warnings[:MAX_WARNINGS])
         msg = ObstacleSet(
             p.obstacles,
             seq=self._seq,
             frame=int(p.frame.index),
             stamp=float(p.frame.stamp),
             source=self.bus.node,
+            warnings=warnings,
         )
         payload = msg.to_bytes(clock=time.time)
         self._latest = payload
@@ -165,7 +229,46 @@ class PerceptionNode:
         self._seq += 1
         self.published += 1
         self._last = p
+        self.publish_state(force=True)
         return payload
+
+    def state(self) -> PerceptionState:
+        """The node's state now (see :mod:`pipeline.protocol.perception_state`)."""
+        last = self._last.result if self._last is not None else None
+        coverage = getattr(last, "coverage", None) if last is not None else None
+        ratio = getattr(coverage, "coverage", None)
+        return PerceptionState(
+            seq=self._state_seq,
+            stamp=time.time(),
+            frames=self.frames_done,
+            published=self.published,
+            failed=len(self.failed),
+            rejected=sum(self.rejected.values()),
+            rejected_by_reason=dict(self.rejected),
+            dropped=self.dropped,
+            last_frame=-1 if self._last is None else int(self._last.frame.index),
+            warnings=()
+            if last is None
+            else tuple(w[:MAX_WARNING_CHARS] for w in last.warnings[:MAX_WARNINGS]),
+            coverage=None if ratio is None else min(1.0, max(0.0, float(ratio))),
+            robot_points=None if last is None else last.stats.get("robot_points"),
+            joints=self._last_joints,
+            perceive_ms=None if not self.perceive_ms else round(self.perceive_ms[-1], 3),
+            last_failure=self.failed[-1][:1000] if self.failed else "",
+        )
+
+    def publish_state(self, force: bool = False) -> None:
+        """Publish the node's state (at most every STATE_PERIOD s unless ``force``)."""
+        with self._state_lock:  # Zenoh's callback thread (rejections) and the perceiving thread
+            now = time.monotonic()
+            if not force and now - self._state_sent < STATE_PERIOD:
+                self._state_due = True  # sent by run_live's next wake-up (within 0.1 s)
+                return
+            self._state_sent, self._state_due = now, False
+            payload = self.state().to_bytes()
+            self._latest_state = payload
+            self._state_seq += 1
+            self.bus.put(self.keys.perception_state, payload)
 
     def record(self, p: Perceived) -> None:
         """Log camera, images, cloud (coloured by object) and obstacle meshes for this frame."""
@@ -180,10 +283,14 @@ class PerceptionNode:
         from perception.frames import open_dataset
 
         c = self.config
+        if c.dataset is None:
+            raise NodeError("no --dataset to replay")
         try:
-            dataset = open_dataset(c.dataset)
+            dataset = open_dataset(c.dataset, options=c.bag)
         except PerceptionError as exc:
             raise NodeError(str(exc)) from exc
+        for problem in getattr(dataset, "problems", ()):  # a bag's, found while indexing it
+            print(f"ppc perception-node: {problem}", file=sys.stderr, flush=True)
         order = parse_frames(c.frames, len(dataset))
         if not order:
             raise NodeError(f"{c.dataset}: no frames selected")
@@ -207,7 +314,7 @@ class PerceptionNode:
                     if first_stamp is None:
                         first_stamp = frame.stamp
                     p = self.perceive(frame)
-                    if c.loop:
+                    if c.loop and self.track is None:  # live joints change the result: no cache
                         cache[i] = p
                 if p is None:
                     continue
@@ -239,34 +346,33 @@ class PerceptionNode:
             self.publish(self._last)
             nxt += period
 
+    def _on_frame(self, payload: bytes, key: str) -> None:
+        """Subscriber callback of the RGB-D key: keep the newest frame (older ones are dropped)."""
+        try:
+            msg = RGBDMessage.from_bytes(payload)
+        except ProtocolError as exc:
+            with self._state_lock:
+                self.rejected[exc.reason] = self.rejected.get(exc.reason, 0) + 1
+            print(f"ppc perception-node: rejected frame on {key}: {exc}", file=sys.stderr, flush=True)
+            self.publish_state()
+            return
+        if self._live[0] is not None:
+            self.dropped += 1
+        self._live[0] = msg
+        self._arrived.set()
+
     def run_live(self, stop: threading.Event) -> None:
-        """Perceive frames arriving on ``rgbd_key``; when perception is slower than the camera, only
-        the newest frame is taken (older ones are dropped and counted)."""
+        """Perceive frames arriving on ``rgbd_key`` (subscribed by :meth:`start`); when perception
+        is slower than the camera, only the newest frame is taken."""
         from perception.frames import Intrinsics, RGBDFrame
 
-        latest: list[RGBDMessage | None] = [None]
-        arrived = threading.Event()
-        self.dropped = 0
-        self.rejected = 0
-
-        def on_frame(payload: bytes, key: str) -> None:
-            try:
-                msg = RGBDMessage.from_bytes(payload)
-            except ProtocolError as exc:
-                self.rejected += 1
-                print(f"ppc perception-node: rejected frame on {key}: {exc}", file=sys.stderr, flush=True)
-                return
-            if latest[0] is not None:
-                self.dropped += 1
-            latest[0] = msg
-            arrived.set()
-
-        self.bus.subscribe(self.config.rgbd_key or self.keys.rgbd, on_frame)
         while not stop.is_set():
-            if not arrived.wait(0.1):
+            if not self._arrived.wait(0.1):
+                if self._state_due:
+                    self.publish_state()
                 continue
-            arrived.clear()
-            msg, latest[0] = latest[0], None
+            self._arrived.clear()
+            msg, self._live[0] = self._live[0], None
             if msg is None:
                 continue
             h, w = msg.depth.shape
@@ -281,7 +387,7 @@ class PerceptionNode:
                 f"{msg.frame:06d}",
                 "live",
             )
-            p = self.perceive(frame)
+            p = self.perceive(frame, live=True)
             if p is not None:
                 self.publish(p)
                 self.record(p)
@@ -294,8 +400,11 @@ class PerceptionNode:
             "obstacles_per_frame": self.counts,
             "failed_frames": self.failed,
             "perceive_ms_median": float(np.median(self.perceive_ms)) if self.perceive_ms else None,
-            "dropped_frames": getattr(self, "dropped", 0),
-            "rejected_frames": getattr(self, "rejected", 0),
+            "dropped_frames": self.dropped,
+            "rejected_frames": sum(self.rejected.values()),
+            "rejected_by_reason": dict(self.rejected),
+            "warned_frames": self.warned_frames,
+            "joints_by_source": dict(self.joint_sources),
         }
 
 
