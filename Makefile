@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out/demo
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup demo test bench clean system-deps
+.PHONY: setup demo test check bench clean system-deps
 
 # open3d loads libusb-1.0 at import; install it from Debian's packages when it is missing
 system-deps:
@@ -18,7 +18,7 @@ system-deps:
 $(STAMP): pyproject.toml | system-deps
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,realsense]'
 	$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
 	@# compile the numba kernels once (cached beside the sources), not inside a timed test or run
 	$(PY) -c "from perception.perceive import warm_up; warm_up(); import motion.generator as g; g.Generator([0, 0, 0], [1, 0, 0]).step()"
@@ -29,7 +29,13 @@ setup: system-deps $(STAMP)
 demo: setup
 	$(PY) -m pipeline.demo --out $(OUT)
 
-test: setup
+# lint, format and type checks (configured in pyproject.toml); part of `make test`
+check: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+test: check
 	$(PY) -m pytest -q
 
 bench: setup

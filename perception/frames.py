@@ -8,6 +8,7 @@ The project's folder format (``docs/perception.md``)::
       color/NNNNNN.png     8-bit RGB
       depth/NNNNNN.png     16-bit, 0 = no reading
       frames.json          optional: {"frames": [{"name": "000000", "stamp": s, "T_base_camera": 4x4}, ...]}
+                           per frame, for the self-filter: "joint_positions" {name: rad}, "robot", "T_base_tool"
       ground_truth.json    optional (synthetic datasets): meshes and poses in the base frame
 
 The camera frame is OpenCV's: x right, y down, z forward (metres). Readers list the frame names when
@@ -123,6 +124,10 @@ class RGBDFrame:
     index: int = 0
     name: str = ""
     source: str = ""  # where it came from (the depth image path), for messages
+    # -- the robot at this frame, for the self-filter (perception.self_filter); frames.json keys
+    joint_positions: dict[str, float] | None = None  # joint name -> rad at the frame's stamp
+    robot: str | None = None  # robot model name (data/robots/NAME.urdf) or URDF path
+    T_base_tool: NDArray[np.float64] | None = None  # tool pose (4x4, base frame) when joints are unknown
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -146,6 +151,30 @@ def parse_pose(value: Any, where: str) -> NDArray[np.float64]:
     ):
         raise DatasetError(f"{where}: not a rigid transform (rotation must be orthonormal, last row 0 0 0 1)")
     return T
+
+
+def parse_robot_meta(
+    meta: dict[str, Any], where: str
+) -> tuple[dict[str, float] | None, str | None, NDArray[np.float64] | None]:
+    """The robot keys of a ``frames.json`` entry: ``joint_positions`` {joint name: rad},
+    ``robot`` (model name or URDF path), ``T_base_tool`` (4x4); each optional (None)."""
+    joints = meta.get("joint_positions")
+    if joints is not None:
+        if not isinstance(joints, dict) or not joints:
+            raise DatasetError(
+                f"{where}: 'joint_positions' must be an object {{joint name: rad}}, got {joints!r}"
+            )
+        for key, v in joints.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise DatasetError(
+                    f"{where}: joint_positions.{key} must be a finite number of rad, got {v!r}"
+                )
+        joints = {str(k): float(v) for k, v in joints.items()}
+    robot = meta.get("robot")
+    if robot is not None and (not isinstance(robot, str) or not robot):
+        raise DatasetError(f"{where}: 'robot' must be a model name or URDF path, got {robot!r}")
+    tool = meta.get("T_base_tool")
+    return joints, robot, None if tool is None else parse_pose(tool, f"{where} T_base_tool")
 
 
 def _read_json(path: Path) -> Any:
@@ -323,7 +352,7 @@ class FolderDataset(Dataset):
         if isinstance(stamp, bool) or not isinstance(stamp, (int, float)) or not math.isfinite(stamp):
             raise DatasetError(f"{where}: 'stamp' must be a number of seconds, got {stamp!r}")
         color = self.root / "color" / f"{name}.png"
-        return make_frame(
+        frame = make_frame(
             color,
             self.root / "depth" / f"{name}.png",
             self.intrinsics,
@@ -332,6 +361,8 @@ class FolderDataset(Dataset):
             index=i,
             name=name,
         )
+        frame.joint_positions, frame.robot, frame.T_base_tool = parse_robot_meta(meta, where)
+        return frame
 
 
 def _read_tum_list(path: Path) -> list[tuple[float, str]]:
@@ -421,12 +452,28 @@ class PairDataset(Dataset):
         )
 
 
+# -- dataset kinds defined in modules built on this one (perception.bag: ROS bags) ----------------
+# They import this module, so they register here instead of being imported (no import circle);
+# perception/__init__.py imports them, so every `import perception...` has them registered.
+READERS: list[tuple[Callable[[Path], bool], Callable[[Path, Any], Dataset]]] = []
+
+
+def register_reader(probe: Callable[[Path], bool], opener: Callable[[Path, Any], Dataset]) -> None:
+    """``open_dataset(path, options=...)`` returns ``opener(path, options)`` when ``probe(path)``."""
+    READERS.append((probe, opener))
+
+
 def open_dataset(
-    path: str | Path, *, depth: str | Path | None = None, camera: str | Path | None = None
+    path: str | Path,
+    *,
+    depth: str | Path | None = None,
+    camera: str | Path | None = None,
+    options: Any = None,
 ) -> Dataset:
     """The reader for ``path``: a folder-format directory (has ``camera.json`` and ``depth/``), a TUM
-    directory (has ``rgb.txt`` and ``depth.txt``), or, with ``depth`` and ``camera`` given, a single
-    pair whose colour image is ``path``."""
+    directory (has ``rgb.txt`` and ``depth.txt``), a registered kind (a ROS bag; ``options``: its
+    reader's options, e.g. ``perception.bag.BagOptions``), or, with ``depth`` and ``camera`` given,
+    a single pair whose colour image is ``path``."""
     p = Path(path)
     if depth is not None:
         if camera is None:
@@ -434,6 +481,9 @@ def open_dataset(
         return PairDataset(p, depth, camera)
     if not p.exists():
         raise DatasetError(f"{p}: dataset not found")
+    for probe, opener in READERS:
+        if probe(p):
+            return opener(p, options)
     if (p / "rgb.txt").exists() and (p / "depth.txt").exists():
         return TumDataset(p)
     if (p / CAMERA_FILE).exists() or (p / "depth").is_dir():
@@ -483,19 +533,34 @@ def write_frames_meta(root: str | Path, entries: Sequence[dict[str, Any]]) -> Pa
 
 
 def import_dataset(
-    src: str | Path, dst: str | Path, *, attribution: Sequence[str] = ("README.md", "LICENSE")
+    src: str | Path,
+    dst: str | Path,
+    *,
+    attribution: Sequence[str] = ("README.md", "LICENSE"),
+    options: Any = None,
 ) -> int:
-    """Convert any readable dataset at ``src`` into the folder format at ``dst`` (frames renumbered
-    ``000000``..., depth re-encoded losslessly) and copy its attribution files. Bad frames are
-    reported and skipped. Returns the number of frames written."""
-    ds = open_dataset(src)
+    """Convert any readable dataset at ``src`` (``options`` as for :func:`open_dataset`) into the
+    folder format at ``dst`` (frames renumbered ``000000``..., depth re-encoded losslessly; per-frame
+    poses, joint positions and robot in ``frames.json``) and copy its attribution files. Bad frames
+    are reported and skipped. Returns the number of frames written."""
+    ds = open_dataset(src, options=options)
     dst = Path(dst)
-    write_camera(dst, ds.intrinsics, getattr(ds, "T_base_camera", None))  # type: ignore[attr-defined]
+    ds_pose = getattr(ds, "T_base_camera", None)
+    write_camera(dst, ds.intrinsics, ds_pose)  # type: ignore[attr-defined]
     entries = []
     for k, frame in enumerate(ds.frames()):
         name = f"{k:06d}"
         write_frame(dst, name, frame.color, frame.depth.astype(np.float64), frame.intrinsics)
-        entries.append({"name": name, "stamp": frame.stamp, "source": Path(frame.source).name})
+        entry: dict[str, Any] = {"name": name, "stamp": frame.stamp, "source": Path(frame.source).name}
+        if frame.T_base_camera is not None and (
+            ds_pose is None or not np.array_equal(frame.T_base_camera, ds_pose)
+        ):
+            entry["T_base_camera"] = np.asarray(frame.T_base_camera, float).round(12).tolist()
+        if frame.joint_positions is not None:
+            entry["joint_positions"] = frame.joint_positions
+        if frame.robot is not None:
+            entry["robot"] = frame.robot
+        entries.append(entry)
     write_frames_meta(dst, entries)
     for fname in attribution:
         if (Path(src) / fname).exists():

@@ -1,7 +1,8 @@
 """The ``ppc`` command: one sub-command per module in ``pipeline.cli``.
 
 Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``
-(the exit code). Command modules import their heavy dependencies inside ``run`` so that ``ppc --help``
+(the exit code). Errors become ``ppc <command>: <message>`` and exit 2 in one place,
+:func:`pipeline.cli.options.run_command`. Command modules import their heavy dependencies inside ``run`` so that ``ppc --help``
 and every other command start quickly.
 """
 
@@ -11,6 +12,10 @@ import argparse
 import importlib
 import sys
 
+from pipeline.cli.options import run_command
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
 # sub-command name -> module under pipeline.cli
 COMMANDS = {
     "simulate": "simulate",
@@ -18,6 +23,7 @@ COMMANDS = {
     "run": "run",
     "perception-node": "perception_node",
     "motion-node": "motion_node",
+    "camera-node": "camera_node",
     "inspect": "inspect",
     "compare": "compare",
     "bench": "bench",
@@ -38,15 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
             continue  # command not built yet
         cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(cmd)
-        cmd.set_defaults(_run=module.run)
+        cmd.set_defaults(_run=module.run, _command=name)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        return run_command(args._command, args._run, args)
     except KeyboardInterrupt:
         print("ppc: interrupted", file=sys.stderr)
         return 130
-
