@@ -48,7 +48,10 @@ def summarize(scene: Scene, method: str, times, positions, step_ns, gen) -> dict
     min_level: list[float | None] = []
     penetrated = False
     for so in scene.obstacles:
-        present = (full_t >= so.appear_at) & ((full_t < so.vanish_at) if so.vanish_at is not None else True)
+        # from just after its appearance: at that instant it is applied or refused (a refused one,
+        # on the current point, ends the run with an error and is not a penetration; issue 12)
+        after = (full_t > so.appear_at) | (so.appear_at == 0.0)
+        present = after & ((full_t < so.vanish_at) if so.vanish_at is not None else True)
         if not np.any(present):
             min_level.append(None)
             continue

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 HELP = (
-    "summarise a Rerun recording: entities, frames, time span, obstacles per frame, final position, reached"
+    "summarise a Rerun recording: entities, frames, time span, obstacles per frame, final position, "
+    "reached, viewer layout"
 )
 
 
@@ -16,14 +17,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    import sys
 
-    from pipeline.recording import RecordingError, format_summary, summarize_recording
+    from pipeline.recording import format_summary, read_blueprint, summarize_recording
 
-    try:
-        summary = summarize_recording(args.recording)
-    except RecordingError as exc:
-        print(f"ppc inspect: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(summary.to_dict()) if args.json else format_summary(summary))
+    summary = summarize_recording(args.recording)
+    views = read_blueprint(args.recording)
+    if args.json:
+        print(json.dumps(summary.to_dict() | {"layout": views}))
+    else:
+        print(format_summary(summary))
+        names = (
+            ", ".join(f"{name} ({v['class']})" for name, v in views.items()) or "none (Rerun's automatic one)"
+        )
+        print(f"viewer layout: {names}")
     return 0

@@ -1,10 +1,11 @@
-"""``ppc motion-node``: the PPC generator + CLIK at 1 kHz on the LWR4+, over Zenoh."""
+"""``ppc motion-node``: the PPC generator + CLIK at 1 kHz on the LWR4+, every moving link avoiding
+(``--avoid arm``, the default) or the tool point only (``--avoid tool``), over Zenoh."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "run the motion node: PPC generator + CLIK at 1 kHz, obstacles and targets over Zenoh"
+HELP = "run the motion node: PPC generator + whole-arm avoidance + CLIK at 1 kHz, over Zenoh"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,7 +74,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --external: hold when a measured joint is further than this from its command, rad",
     )
     parser.add_argument(
-        "--avoid", choices=("tool",), default="tool", help="what avoids obstacles (default: the tool point)"
+        "--avoid",
+        choices=("arm", "tool"),  # motion_config.AVOID_MODES (not imported here: it loads the robot stack)
+        default="arm",
+        help="what avoids obstacles: every moving link of the arm (default) or the tool point only",
     )
     parser.add_argument(
         "--state-rate", type=float, default=20.0, help="state messages per second (default: 20)"

@@ -23,7 +23,7 @@ import numpy as np
 from motion.avoidance import Obstacle
 from motion.superellipsoid import Superellipsoid
 from pipeline.bus import Bus, zenoh_config
-from pipeline.nodes.launch import NodeProcess, free_ports, ppc_command
+from pipeline.nodes.children import NodeProcess, free_ports, ppc_command
 from pipeline.protocol import Keys, ObstacleSet
 
 
@@ -56,8 +56,9 @@ def decode_cost_us(k: int, n: int = 200) -> float:
 
 
 def run_bench(
-    seconds: float = 30.0, rate: float = 30.0, obstacles: int = 8, realtime: bool = True
-) -> dict[str, Any]:
+    seconds: float = 30.0, rate: float = 30.0, obstacles: int = 8, realtime: bool = True,
+    progress: bool = False,
+) -> dict[str, Any]:  # fmt: skip
     """Run the benchmark; returns the figures (see the module docstring)."""
     work = Path(tempfile.mkdtemp(prefix="ppc-bench-"))
     pm, pb = free_ports(2)
@@ -81,7 +82,12 @@ def run_bench(
             bus.put("ppc/obstacles", ObstacleSet(obs, seq=sent, frame=sent).to_bytes(clock=time.time))
             sent += 1
             nxt += period
+            if progress and sent % int(max(rate, 1)) == 0:  # about once a second, on a terminal only
+                sys.stderr.write(f"\r  {sent / rate:5.0f} / {seconds:g} s, {sent} obstacle sets sent")
+                sys.stderr.flush()
             time.sleep(max(0.0, nxt - time.monotonic()))
+        if progress:
+            sys.stderr.write("\n")
         node.stop()
     finally:
         node.kill()
@@ -120,9 +126,11 @@ def main(args: argparse.Namespace | list[str] | None = None) -> int:
         opts = p.parse_args([])
         if getattr(args, "seconds", None):
             opts.seconds = args.seconds
+        opts.json = bool(getattr(args, "json", False))
     else:
         opts = p.parse_args(args)
-    r = run_bench(opts.seconds, opts.rate, opts.obstacles, realtime=not opts.no_realtime)
+    r = run_bench(opts.seconds, opts.rate, opts.obstacles, realtime=not opts.no_realtime,
+                  progress=not opts.json and sys.stderr.isatty())  # fmt: skip
     if opts.json:
         print(json.dumps(r))
         return 0

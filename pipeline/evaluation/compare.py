@@ -20,16 +20,18 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
+from motion.errors import PPCError
 from motion.generator import GeneratorOptions
 from motion.scenes.methods import METHODS
 from motion.scenes.scene import Scene, load_scene
+from pipeline.errors import EvaluationError
 
 # Method names beyond the registry: variants of a registered method with other options.
-VARIANTS = {"ppc-noescape": ("ppc", {"escape": False})}
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {"ppc-noescape": ("ppc", {"escape": False})}
 DEFAULT_METHODS = ("ppc", "mds", "hqp")
 FIGURE_EVERY = 20  # keep every 20th cycle of a path for the figures
 
@@ -42,6 +44,8 @@ COLUMNS = [
     "reached",
     "penetrated",
     "min_level",
+    "min_link_clearance",
+    "min_link_at",
     "time_to_reach",
     "final_distance",
     "path_length",
@@ -61,12 +65,15 @@ class Run:
     path: np.ndarray
 
 
-def check_methods(methods: Sequence[str]) -> list[str]:
-    """The method names, validated against the registry and the variants (ValueError if unknown)."""
+def check_methods(methods: Sequence[str], option: str = "--methods") -> list[str]:
+    """The method names, validated against the registry and the variants (EvaluationError if
+    unknown or none)."""
     known = set(METHODS) | set(VARIANTS)
+    if not methods:
+        raise EvaluationError(f"{option}: no method given; choose from {', '.join(sorted(known))}")
     unknown = [m for m in methods if m not in known]
     if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; choose from {sorted(known)}")
+        raise EvaluationError(f"{option}: unknown method(s) {unknown}; choose from {sorted(known)}")
     return list(dict.fromkeys(methods))
 
 
@@ -76,7 +83,7 @@ def discover(suite: str | Path) -> list[Path]:
     if suite.is_file():
         return [suite]
     if not suite.is_dir():
-        raise FileNotFoundError(f"{suite}: no such scene file or directory")
+        raise EvaluationError(f"--suite {suite}: no such scene file or directory")
     return sorted(suite.rglob("*.json"), key=lambda p: (p.parent.name != "paper", p.name))
 
 
@@ -84,14 +91,29 @@ def scene_group(scene: Scene) -> tuple[str, str]:
     """(group, kind): random suite scenes are named ``random_<seed>_<index>_<kind>``."""
     if scene.name.startswith("random_"):
         return "random", scene.name.rsplit("_", 1)[-1]
+    if scene.name.startswith("arm_"):  # whole-arm suite: arm_<arm>_<kind>_<seed>
+        return "arm", scene.name.rsplit("_", 2)[-2]
     return "paper", scene.name
+
+
+def invalid_row(path: str, method: str, exc: Exception) -> Run:
+    """The row of a scene file that does not load: reported as an error, the comparison goes on."""
+    return Run(
+        {**dict.fromkeys(COLUMNS), "scene": Path(path).stem, "group": "invalid", "kind": "invalid",
+         "method": method, "success": False, "reached": False, "penetrated": False, "wall_s": 0.0,
+         "error": f"invalid scene: {exc}"},
+        np.zeros((0, 3)),
+    )  # fmt: skip
 
 
 def run_one(path: str, method: str) -> Run:
     """Simulate one scene file with one method (a worker's job); errors become a failed row."""
     from motion.scenes.simulate import simulate
 
-    scene = load_scene(path)
+    try:
+        scene = load_scene(path)
+    except PPCError as exc:
+        return invalid_row(path, method, exc)
     group, kind = scene_group(scene)
     base, overrides = VARIANTS.get(method, (method, {}))
     options = GeneratorOptions(reach_tolerance=scene.tolerance, **overrides)
@@ -105,15 +127,19 @@ def run_one(path: str, method: str) -> Run:
         path_xyz = np.asarray([scene.start])
     levels = [x for x in s.get("min_level", []) if x is not None]
     error = s.get("error", "")
+    link = s.get("min_link_clearance")  # robot scenes: certified, <= 0 means a link entered an obstacle
+    link_at = s.get("min_link_clearance_at") or {}
     row = {
         "scene": scene.name,
         "group": group,
         "kind": kind,
         "method": method,
-        "success": bool(s["reached"] and not s["penetrated"] and not error),
+        "success": bool(s["reached"] and not s["penetrated"] and not error and (link is None or link > 0)),
         "reached": bool(s["reached"]),
         "penetrated": bool(s["penetrated"]),
         "min_level": min(levels) if levels else None,
+        "min_link_clearance": link,
+        "min_link_at": f"{link_at.get('link')}/{link_at.get('obstacle')}" if link_at else None,
         "time_to_reach": s.get("time_to_reach"),
         "final_distance": s.get("final_distance"),
         "path_length": s.get("path_length"),
@@ -134,8 +160,9 @@ def figure_one(path: str, runs: dict[str, np.ndarray], outcome: dict[str, str], 
     title = f"{scene.name}: " + ", ".join(f"{m} {outcome[m]}" for m in runs)
     obstacles = [(so.obstacle.id, so.obstacle.shape) for so in scene.obstacles]
     save_path_figure(
-        out, title, obstacles, runs, scene.start, scene.target, [t for _, t in scene.target_changes]
-    )
+        out, title, obstacles, runs, scene.start, scene.target, [t for _, t in scene.target_changes],
+        dt=FIGURE_EVERY * scene.dt,
+    )  # fmt: skip
     return out
 
 
@@ -162,7 +189,7 @@ class Progress:
 def compare(
     scene_paths: Sequence[str | Path],
     methods: Sequence[str] = DEFAULT_METHODS,
-    out_dir: str | Path = "compare",
+    out_dir: str | Path = "out/compare",
     *,
     workers: int | None = None,
     figures: bool = True,
@@ -188,6 +215,9 @@ def compare(
             bar = Progress(len(paths), "figures", stream)
             fig_jobs = []
             for p in paths:
+                if runs[(p, methods[0])].row["group"] == "invalid":
+                    bar.advance("(invalid scene: no figure)")
+                    continue
                 name = runs[(p, methods[0])].row["scene"]
                 outcome = {m: _outcome(runs[(p, m)].row) for m in methods}
                 fig_jobs.append(
@@ -199,8 +229,8 @@ def compare(
                         str(out / "figures" / f"{name}.png"),
                     )
                 )
-            for fut in as_completed(fig_jobs):
-                bar.advance(Path(fut.result()).stem)
+            for fig in as_completed(fig_jobs):
+                bar.advance(Path(fig.result()).stem)
     rows = [runs[(p, m)].row for p in paths for m in methods]
     write_csv(rows, out / "results.csv")
     (out / "results.md").write_text(markdown_report(rows, methods))
@@ -214,6 +244,9 @@ def _outcome(row: dict) -> str:
         return "error"
     if row["penetrated"]:
         return "penetrated" + (" (reached)" if row["reached"] else "")
+    link = row.get("min_link_clearance")
+    if link is not None and link <= 0:
+        return f"link in obstacle {link:.3f} m" + (" (reached)" if row["reached"] else "")
     return f"reached {row['time_to_reach']:.1f} s" if row["reached"] else "not reached"
 
 
@@ -237,6 +270,7 @@ def method_summary(rows: Sequence[dict], method: str) -> dict:
     reach_t = [r["time_to_reach"] for r in mine if r["success"] and r["time_to_reach"] is not None]
     steps = [r["step_us_median"] for r in mine if r["step_us_median"] is not None]
     levels = [r["min_level"] for r in mine if r["min_level"] is not None]
+    links = [r["min_link_clearance"] for r in mine if r.get("min_link_clearance") is not None]
     return {
         "method": method,
         "scenes": n,
@@ -245,6 +279,8 @@ def method_summary(rows: Sequence[dict], method: str) -> dict:
         "penetrated": sum(r["penetrated"] for r in mine),
         "errors": sum(bool(r["error"]) for r in mine),
         "min_level": min(levels) if levels else None,
+        "link_collisions": sum(x <= 0 for x in links),
+        "min_link_clearance": min(links) if links else None,
         "time_to_reach_median": float(np.median(reach_t)) if reach_t else None,
         "step_us_median": float(np.median(steps)) if steps else None,
     }
@@ -258,15 +294,16 @@ def summary_table(rows: Sequence[dict], methods: Sequence[str]) -> str:
     """Markdown table: success rate, reached, penetrations, errors, deepest level, time to reach
     and step time per method."""
     lines = [
-        "| method | scenes | success | reached | penetrated | errors | min level | time to reach (median, s) | step (median, µs) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| method | scenes | success | reached | penetrated | link collisions | errors | min level | min link clearance (m) | time to reach (median, s) | step (median, µs) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for m in methods:
         s = method_summary(rows, m)
         rate = 100.0 * s["success"] / s["scenes"] if s["scenes"] else 0.0
         lines.append(
-            f"| {m} | {s['scenes']} | {s['success']} ({rate:.1f} %) | {s['reached']} | {s['penetrated']} | {s['errors']} | "
-            f"{_fmt(s['min_level'], '.4f')} | {_fmt(s['time_to_reach_median'], '.1f')} | {_fmt(s['step_us_median'], '.1f')} |"
+            f"| {m} | {s['scenes']} | {s['success']} ({rate:.1f} %) | {s['reached']} | {s['penetrated']} | "
+            f"{s['link_collisions']} | {s['errors']} | {_fmt(s['min_level'], '.4f')} | {_fmt(s['min_link_clearance'], '.4f')} | "
+            f"{_fmt(s['time_to_reach_median'], '.1f')} | {_fmt(s['step_us_median'], '.1f')} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -276,30 +313,17 @@ def markdown_report(rows: Sequence[dict], methods: Sequence[str]) -> str:
     out = [
         "# Method comparison",
         "",
-        "Success = reached within tolerance, never penetrated, no error.",
+        "Success = reached within tolerance, never penetrated, no link inside an obstacle (robot scenes), no error.",
         "",
         "## All scenes",
         "",
         summary_table(rows, methods),
     ]
-    for group in ("paper", "random"):
+    for group in ("paper", "random", "arm"):
         sub = [r for r in rows if r["group"] == group]
         if sub:
             out += [f"## {group.capitalize()} scenes", "", summary_table(sub, methods)]
-    kinds = sorted({r["kind"] for r in rows if r["group"] == "random"})
-    if kinds:
-        out += [
-            "## Success per kind (random scenes)",
-            "",
-            "| kind | scenes | " + " | ".join(methods) + " |",
-            "|---|---:|" + "---:|" * len(methods),
-        ]
-        for k in kinds:
-            sub = [r for r in rows if r["group"] == "random" and r["kind"] == k]
-            n = len(sub) // len(methods)
-            cells = [f"{sum(r['success'] for r in sub if r['method'] == m)}/{n}" for m in methods]
-            out.append(f"| {k} | {n} | " + " | ".join(cells) + " |")
-        out.append("")
+    out += _kind_table(rows, methods, "random") + _kind_table(rows, methods, "arm")
     out += ["## Every run", "", "| scene | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
     by_scene: dict[str, dict[str, dict]] = {}
     for r in rows:
@@ -307,6 +331,26 @@ def markdown_report(rows: Sequence[dict], methods: Sequence[str]) -> str:
     for name, per in by_scene.items():
         out.append(f"| {name} | " + " | ".join(_outcome(per[m]) if m in per else "-" for m in methods) + " |")
     return "\n".join(out) + "\n"
+
+
+def _kind_table(rows: Sequence[dict], methods: Sequence[str], group: str) -> list[str]:
+    """Success per scene kind of one group (random: the generator's kinds; arm: the whole-arm ones)."""
+    out: list[str] = []
+    kinds = sorted({r["kind"] for r in rows if r["group"] == group})
+    if kinds:
+        out += [
+            f"## Success per kind ({group} scenes)",
+            "",
+            "| kind | scenes | " + " | ".join(methods) + " |",
+            "|---|---:|" + "---:|" * len(methods),
+        ]
+        for k in kinds:
+            sub = [r for r in rows if r["group"] == group and r["kind"] == k]
+            n = len(sub) // len(methods)
+            cells = [f"{sum(r['success'] for r in sub if r['method'] == m)}/{n}" for m in methods]
+            out.append(f"| {k} | {n} | " + " | ".join(cells) + " |")
+        out.append("")
+    return out
 
 
 def summary_figure(rows: Sequence[dict], methods: Sequence[str], path: str | Path) -> Path:

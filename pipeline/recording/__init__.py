@@ -1,77 +1,92 @@
-"""Rerun recordings of a run: entity paths (:mod:`.paths`), writing (:mod:`.writer`) and reading
-back (:mod:`.reader`). docs/recording.md documents the entity paths and timelines."""
+"""Rerun recordings of a run: entity paths (:mod:`.paths`), writing (:mod:`.writer`), where they go
+(:mod:`.sinks`), the viewer layout sent with each (:mod:`.blueprint`) and reading back
+(:mod:`.reader`). docs/recording.md documents the entity paths and timelines."""
 
 from pipeline.errors import RecordingError
+from pipeline.recording.blueprint import LAYOUTS, layout
+from pipeline.recording.colors import segment_colors
 from pipeline.recording.paths import (
     CAMERA,
     CAMERA_IMAGE,
     CLEARANCE,
+    CLEARANCE_MIN,
     CLOUD,
     DEPTH,
     EE,
     EE_PATH,
     ENTITIES,
     FRAME_TIMELINE,
+    LABELS,
     LATENCY,
+    LINK_CLEARANCE,
     OBSTACLE_COUNT,
     OBSTACLES,
     RGB,
     ROBOT,
     SPEED,
+    START,
     STATUS,
     SUMMARY,
     TARGET,
     TIME_TIMELINE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
     WORLD,
     child,
 )
+from pipeline.recording.perceived import log_perception
 from pipeline.recording.reader import (
     EntityData,
     RecordingSummary,
     format_summary,
+    read_blueprint,
     read_recording,
     summarize_recording,
 )
-from pipeline.recording.writer import (
-    Recording,
-    log_perception,
-    merge_recordings,
-    open_recording,
-    parse_spec,
-    segment_colors,
-)
+from pipeline.recording.sinks import check_spec, merge_recordings, open_recording, parse_spec
+from pipeline.recording.writer import Recording
 
 __all__ = [
     "CAMERA",
     "CAMERA_IMAGE",
     "CLEARANCE",
+    "CLEARANCE_MIN",
     "CLOUD",
     "DEPTH",
     "EE",
     "EE_PATH",
     "ENTITIES",
     "FRAME_TIMELINE",
+    "LABELS",
     "LATENCY",
+    "LAYOUTS",
+    "LINK_CLEARANCE",
     "OBSTACLES",
     "OBSTACLE_COUNT",
     "RGB",
     "ROBOT",
     "SPEED",
+    "START",
     "STATUS",
     "SUMMARY",
     "TARGET",
     "TIME_TIMELINE",
+    "WORKSPACE_HIGH",
+    "WORKSPACE_LOW",
     "WORLD",
     "EntityData",
     "Recording",
     "RecordingError",
     "RecordingSummary",
+    "check_spec",
     "child",
     "format_summary",
+    "layout",
     "log_perception",
     "merge_recordings",
     "open_recording",
     "parse_spec",
+    "read_blueprint",
     "read_recording",
     "segment_colors",
     "summarize_recording",

@@ -16,8 +16,12 @@ ROBOT = "world/robot"  # the URDF; joint transforms under ROBOT/joints/<joint na
 EE = "world/ee"  # current end-effector position
 EE_PATH = "world/ee_path"  # end-effector path so far
 TARGET = "world/target"
+START = "world/start"  # where the end effector started (static marker)
+LABELS = "world/labels"  # obstacle ids, one labelled point above each obstacle of the current set
 SPEED = "plots/speed"  # end-effector speed, m/s
 CLEARANCE = "plots/clearance"  # one child per obstacle id: level h^(1/2m) - 1 of the end effector
+CLEARANCE_MIN = "plots/clearance_min"  # minimum over the obstacles of level - 1 (the one clearance plot)
+LINK_CLEARANCE = "plots/link_clearance"  # minimum over links and obstacles of the link clearance, m
 LATENCY = "plots/latency_ms"  # perception -> motion, milliseconds
 OBSTACLE_COUNT = "plots/obstacles"  # size of the obstacle set applied by the motion node
 STATUS = "status"  # TextLog: motion status on each change (moving, reached, holding, ...)
@@ -35,16 +39,28 @@ ENTITIES: dict[str, str] = {
     "ee": EE,
     "ee_path": EE_PATH,
     "target": TARGET,
+    "start": START,
+    "labels": LABELS,
     "speed": SPEED,
     "clearance": CLEARANCE,
+    "clearance_min": CLEARANCE_MIN,
+    "link_clearance": LINK_CLEARANCE,
     "latency": LATENCY,
     "obstacle_count": OBSTACLE_COUNT,
     "status": STATUS,
     "summary": SUMMARY,
 }
 
+# (H8) TextLog of the motion node: the applied obstacle set's perception warnings, on each change
+PERCEPTION_WARNINGS = "perception/warnings"  # one WARN line per warning; INFO when they clear
+
 FRAME_TIMELINE = "frame"
 TIME_TIMELINE = "time"
+
+# The workspace shown in a run's 3-D view, robot base frame, m: the arm's reach over the table.
+# The cloud is cropped to it when logged (a camera sees out to 9 m; the view should not frame that).
+WORKSPACE_LOW = (-0.6, -1.2, -0.25)
+WORKSPACE_HIGH = (1.3, 1.2, 1.2)
 
 
 def child(parent: str, label: str) -> str:

@@ -242,3 +242,43 @@ def format_summary(s: RecordingSummary) -> str:
     lines.append(f"entities ({len(s.entities)}):")
     lines += [f"  {name}  ({rows} rows)" for name, rows in s.entities.items()]
     return "\n".join(lines)
+
+
+def read_blueprint(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The viewer layout stored in an ``.rrd`` file: view name -> {``class`` (e.g. ``3D``,
+    ``TimeSeries``), ``origin``, ``contents`` (entity path queries)}; empty when the file has none."""
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: file not found")
+    try:
+        reader = RrdReader(path)
+        stores = reader.blueprints()
+        chunks = [c for s in stores for c in reader.stream(store=s)]
+    except Exception as exc:  # the reader raises plain ValueError/IOError with a bare message
+        raise RecordingError(f"{path}: not a readable Rerun file ({exc})") from exc
+    fields: dict[str, dict[str, Any]] = {}
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        row = fields.setdefault(chunk.entity_path.lstrip("/"), {})
+        for f in batch.schema:
+            if (f.metadata or {}).get(b"rerun:kind") == b"data":
+                values = [v for v in batch.column(f.name).to_pylist() if v is not None]
+                if values:
+                    row[f.name.split(":")[-1]] = values[-1]
+    views: dict[str, dict[str, Any]] = {}
+    for entity, row in fields.items():
+        if not entity.startswith("view/") or "class_identifier" not in row:
+            continue
+        contents = fields.get(f"{entity}/ViewContents", {}).get("query", [])
+        views[str(_scalar(row.get("display_name", entity)))] = {
+            "class": str(_scalar(row["class_identifier"])),
+            "origin": str(_scalar(row.get("space_origin", ""))),
+            "contents": [str(x) for x in (contents if isinstance(contents, list) else [contents])],
+        }
+    return views
+
+
+def _scalar(v: Any) -> Any:
+    return v[0] if isinstance(v, list) and len(v) == 1 else v

@@ -6,11 +6,7 @@ z up). Two timelines: ``frame`` (sequence: index of the RGB-D frame the data bel
 ``time`` (duration, seconds since the start of the run). Entity paths are listed in
 ``docs/recording.md`` and defined here only (:data:`ENTITIES`).
 
-``--rerun`` specs (:func:`open_recording`):
-    ``save:PATH.rrd`` (or a bare ``PATH.rrd``)  write a file
-    ``spawn``                                   start a viewer and stream to it
-    ``connect:URL``                             stream to a running viewer (``rerun+http://...``)
-    ``off`` / ``None``                          log nothing (every method returns at once)
+``--rerun`` specs, sinks and merging live in :mod:`.sinks`; the viewer layout in :mod:`.blueprint`.
 
 Rerun's viewer sends usage analytics unless ``rerun analytics disable`` was run once on the machine
 (the Makefile does); writing files, as the tests do, starts no viewer.
@@ -18,7 +14,6 @@ Rerun's viewer sends usage analytics unless ``rerun analytics disable`` was run 
 
 from __future__ import annotations
 
-import colorsys
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -26,17 +21,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from motion.superellipsoid import Superellipsoid
 from pipeline.errors import RecordingError
+from pipeline.recording.colors import OBSTACLE_ALPHA, PATH_RADIUS, TABLE_ID, TABLE_RGBA, segment_colors
 from pipeline.recording.paths import (
     CAMERA,
-    CLOUD,
-    DEPTH,
     FRAME_TIMELINE,
+    LABELS,
     OBSTACLES,
-    RGB,
     ROBOT,
     STATUS,
     SUMMARY,
@@ -44,63 +38,6 @@ from pipeline.recording.paths import (
     WORLD,
     child,
 )
-
-
-def segment_colors(ids: ArrayLike) -> NDArray[np.uint8]:
-    """A fixed colour (RGB uint8) per integer id: grey for negative ids, golden-ratio hues otherwise,
-    so the same segment keeps its colour across frames and processes."""
-    ids = np.asarray(ids, dtype=np.int64)
-    hues = (ids * 0.618033988749895) % 1.0
-    table = {h: colorsys.hsv_to_rgb(h, 0.65, 0.95) for h in np.unique(hues)}
-    rgb = np.array([table[h] for h in hues.ravel()], dtype=float).reshape(ids.shape + (3,))
-    out = np.round(rgb * 255).astype(np.uint8)
-    out[ids < 0] = 128
-    return out
-
-
-def parse_spec(spec: str | None) -> tuple[str, str | None]:
-    """``--rerun`` spec -> (kind, argument): ("save", path) | ("spawn", None) | ("connect", url|None) | ("off", None)."""
-    if spec is None:
-        return "off", None
-    text = str(spec).strip()
-    if text in ("", "off", "none"):
-        return "off", None
-    if text == "spawn":
-        return "spawn", None
-    if text.startswith("save:"):
-        path = text[len("save:") :]
-        if not path:
-            raise RecordingError(f"--rerun {spec!r}: save needs a path, e.g. save:run.rrd")
-        return "save", path
-    if text == "connect" or text.startswith("connect:"):
-        url = text[len("connect:") :] if text.startswith("connect:") else ""
-        return "connect", url or None
-    if text.endswith(".rrd"):
-        return "save", text
-    raise RecordingError(f"--rerun {spec!r}: expected save:PATH.rrd, PATH.rrd, spawn, connect:URL or off")
-
-
-def open_recording(spec: str | None, app_id: str = "ppc", *, recording_id: str | None = None) -> Recording:
-    """Open a recording from a ``--rerun`` spec (see the module docstring).
-
-    Processes of one run pass the same ``recording_id`` so that a viewer merges their streams."""
-    kind, arg = parse_spec(spec)
-    if kind == "off":
-        return Recording(None)
-    import rerun as rr  # heavy; only when recording
-
-    rec = rr.RecordingStream(app_id, recording_id=recording_id)
-    path = None
-    if kind == "save":
-        path = Path(arg)  # type: ignore[arg-type]
-        if path.parent and not path.parent.exists():
-            raise RecordingError(f"--rerun save:{arg}: directory {path.parent} does not exist")
-        rec.save(str(path))
-    elif kind == "spawn":
-        rec.spawn()
-    else:
-        rec.connect_grpc(arg)
-    return Recording(rec, path=path)
 
 
 @dataclass
@@ -243,9 +180,11 @@ class Recording:
             rgb = segment_colors(np.arange(len(shapes)) + 1)
         else:
             rgb = np.asarray(colors, dtype=np.uint8).reshape(len(shapes), -1)
+        tops = []
         for shape, label, color in zip(shapes, labels, rgb):
             vertices, faces = shape.surface_mesh(resolution)
-            rgba = np.append(color[:3], 160).astype(np.uint8)  # translucent: the cloud stays visible
+            # translucent, so the cloud and the path stay visible; the table slab more so, and grey
+            rgba = TABLE_RGBA if label == TABLE_ID else np.append(color[:3], OBSTACLE_ALPHA).astype(np.uint8)
             self._log(
                 child(entity, label),
                 rr.Mesh3D(
@@ -260,10 +199,41 @@ class Recording:
                     quaternion=shape.quaternion.astype(float),
                 ),
             )
+            tops.append(vertices[np.argmax(vertices[:, -1])] if label != TABLE_ID else None)
         previous = self._shown.get(entity, set())
         for gone in sorted(previous - set(labels)):
             self._log(child(entity, gone), rr.Clear(recursive=True))
         self._shown[entity] = set(labels)
+        if entity == OBSTACLES and shapes and shapes[0].dim == 3:
+            self._log_labels(
+                [t for t in tops if t is not None], [x for x, t in zip(labels, tops) if t is not None]
+            )
+
+    def _log_labels(self, points: list[Any], labels: list[str]) -> None:
+        """Each object's id once, above its highest piece (pieces ``obj3.1`` belong to ``obj3``);
+        the table is not labelled."""
+        import rerun as rr
+
+        best: dict[str, Any] = {}
+        for p, label in zip(points, labels):
+            base = label.split(".", 1)[0]
+            if base not in best or p[-1] > best[base][-1]:
+                best[base] = p
+        pts = np.asarray(list(best.values()), dtype=np.float32).reshape(-1, 3) + np.array(
+            [0.0, 0.0, 0.015], np.float32
+        )
+        self._log(
+            LABELS,
+            rr.Points3D(pts, labels=list(best), radii=0.003, colors=[60, 60, 60], show_labels=True),
+        )
+
+    def name_series(self, entity: str, name: str, color: ArrayLike | None = None) -> None:
+        """The legend name (and colour) of a plot's line (static)."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        self._log(entity, rr.SeriesLines(names=name, colors=color, widths=1.5), static=True)
 
     def log_path(self, entity: str, points: ArrayLike, color: ArrayLike | None = None) -> None:
         """A polyline (k, 3), e.g. the end-effector path so far."""
@@ -272,20 +242,28 @@ class Recording:
         import rerun as rr
 
         self._log(
-            entity, rr.LineStrips3D([np.asarray(points, dtype=np.float32).reshape(-1, 3)], colors=color)
+            entity,
+            rr.LineStrips3D(
+                [np.asarray(points, dtype=np.float32).reshape(-1, 3)], colors=color, radii=PATH_RADIUS
+            ),
         )
 
     def log_point(
-        self, entity: str, p: ArrayLike, color: ArrayLike | None = None, radius: float = 0.01
+        self,
+        entity: str,
+        p: ArrayLike,
+        color: ArrayLike | None = None,
+        radius: float = 0.01,
+        *,
+        static: bool = False,
     ) -> None:
-        """One point (3,), e.g. the end effector or the target."""
+        """One point (3,), e.g. the end effector, the target or (static) the start."""
         if self._rec is None:
             return
         import rerun as rr
 
-        self._log(
-            entity, rr.Points3D(np.asarray(p, dtype=np.float32).reshape(1, 3), colors=color, radii=radius)
-        )
+        points = rr.Points3D(np.asarray(p, dtype=np.float32).reshape(1, 3), colors=color, radii=radius)
+        self._log(entity, points, static=static)
 
     def log_scalar(self, entity: str, value: float) -> None:
         """One sample of a time series (plots/...)."""
@@ -412,6 +390,15 @@ class Recording:
         level = "WARN" if status in ("holding", "stopped", "error", "escaping") else "INFO"
         self._log(STATUS, rr.TextLog(status if not detail else f"{status}: {detail}", level=level))
 
+    # (H8: a free TextLog line, e.g. perception's warnings in the motion node's recording)
+    def log_text(self, entity: str, text: str, level: str = "INFO") -> None:
+        """One TextLog line at ``entity`` (level ``INFO``, ``WARN``, ...)."""
+        if self._rec is None:
+            return
+        import rerun as rr
+
+        self._log(entity, rr.TextLog(text, level=level))
+
     def log_summary(self, summary: Mapping[str, Any]) -> None:
         """The run's summary as a JSON text document (static)."""
         if self._rec is None:
@@ -429,8 +416,12 @@ class Recording:
         if self._rec is None:
             return
         rec, self._rec = self._rec, None
-        rec.flush(timeout_sec=30.0)
-        rec.disconnect()
+        try:
+            rec.flush(timeout_sec=30.0)
+        except RuntimeError as exc:  # a viewer that went away: Rerun raises a bare RuntimeError
+            raise RecordingError(f"recording {self.path or 'stream'}: {exc}") from None
+        finally:
+            rec.disconnect()
 
     def __enter__(self) -> Recording:
         return self
@@ -439,68 +430,9 @@ class Recording:
         self.close()
 
 
-MAX_LOGGED_POINTS = 100_000  # per frame (the cloud is decimated beyond this)
-
-
-def log_perception(
-    rec: Recording,
-    frame: Any,
-    result: Any,
-    T: ArrayLike | None = None,
-    obstacles: Sequence[Any] | None = None,
-) -> None:
-    """One perceived frame: camera pose and intrinsics, colour, depth, the cloud coloured by object
-    (0 table, -1 other), and the obstacle meshes at ``OBSTACLES/<id>`` (coloured by object).
-
-    ``frame`` is a ``perception.frames.RGBDFrame``, ``result`` its ``PerceptionResult``; ``T`` (4x4),
-    when given, maps perception's base frame to the robot base frame (a placement of the robot) and
-    ``obstacles`` are then the obstacles already expressed in it (anything with ``id``, ``shape``).
-    Time: the caller sets it (``set_time``); the frame index goes on the ``frame`` timeline."""
-    if not rec.enabled:
-        return
-    T = None if T is None else np.asarray(T, dtype=float)
-    rec.set_frame(int(frame.index))
-    intr = frame.intrinsics
-    T_base_camera = result.T_base_camera if T is None else T @ result.T_base_camera
-    rec.log_camera(intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height, T_base_camera)
-    if frame.color is not None:
-        rec.log_image(RGB, frame.color)
-    rec.log_depth(DEPTH, np.nan_to_num(frame.depth))
-    points, labels = result.cloud()
-    if T is not None:
-        points = (points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
-    if len(points) > MAX_LOGGED_POINTS:
-        step = -(-len(points) // MAX_LOGGED_POINTS)
-        points, labels = points[::step], labels[::step]
-    rec.log_points(CLOUD, points, class_ids=labels)
-    shown = result.obstacles if obstacles is None else obstacles
-    colors = segment_colors(np.asarray([o.object_id or 0 for o in result.obstacles]))
-    rec.log_superellipsoids(OBSTACLES, [o.shape for o in shown], labels=[o.id for o in shown], colors=colors)
-
-
 def _jsonable(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return x.tolist()
     if isinstance(x, np.generic):
         return x.item()
     return str(x)
-
-
-def merge_recordings(parts: Sequence[str | Path], out: str | Path, *, delete_parts: bool = True) -> Path:
-    """Merge the files written by the processes of one run (same recording id) into ``out``."""
-    from rerun.chunk import LazyChunkStream, RrdReader
-
-    readers = [RrdReader(p) for p in parts if Path(p).is_file()]
-    if not readers:
-        raise RecordingError(f"merge_recordings: none of {[str(p) for p in parts]} exists")
-    store = readers[0].recordings()
-    if not store:
-        raise RecordingError(f"{parts[0]}: no recording in the file")
-    stream = LazyChunkStream.merge(*(r.stream() for r in readers))
-    out = Path(out)
-    stream.write_rrd(out, application_id=store[0].application_id, recording_id=store[0].recording_id)
-    if delete_parts:
-        for p in parts:
-            if Path(p).resolve() != out.resolve():
-                Path(p).unlink(missing_ok=True)
-    return out

@@ -9,6 +9,7 @@ import json
 import pytest
 
 from pipeline.cli import main
+from pipeline.errors import EvaluationError
 from pipeline.evaluation.compare import check_methods, compare, markdown_report, summary_table
 
 
@@ -86,12 +87,12 @@ def test_summary_table_counts() -> None:
         },
     ]
     table = summary_table(rows, ["ppc"])
-    assert "| ppc | 2 | 1 (50.0 %) | 2 | 1 | 0 | 0.9000 | 3.0 | 2.0 |" in table
+    assert "| ppc | 2 | 1 (50.0 %) | 2 | 1 | 0 | 0 | 0.9000 | - | 3.0 | 2.0 |" in table  # + link columns (H3)
     assert "| cup | 2 | 1/2 |" in markdown_report(rows, ["ppc"])
 
 
 def test_unknown_method() -> None:
-    with pytest.raises(ValueError, match="unknown method"):
+    with pytest.raises(EvaluationError, match="unknown method"):
         check_methods(["ppc", "rrt"])
 
 

@@ -172,6 +172,11 @@ def test_two_processes_merge_into_one_recording(tmp_path: Path) -> None:
         subprocess.run([sys.executable, "-c", code, str(part), rid, str(frame), entity], check=True, cwd=REPO)
     out = R.merge_recordings(parts, tmp_path / "run.rrd")
     assert not parts[0].exists() and not parts[1].exists()
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(out)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1  # the parts' own layouts dropped
+    assert "workspace (robot base frame, m)" in R.read_blueprint(out)
     s = R.summarize_recording(out)
     assert {R.LATENCY, R.SPEED} <= set(s.entities)
     assert s.frames == 2 and s.time_span == (0.0, 1.0)
@@ -196,3 +201,51 @@ def test_lwr4plus_urdf_logs(tmp_path: Path) -> None:
     rec.close()
     entities = R.read_recording(tmp_path / "arm.rrd")
     assert sum(k.startswith(f"{R.ROBOT}/joints/") for k in entities) == 7
+
+
+def test_every_recording_carries_its_layout(tmp_path: Path) -> None:
+    """The blueprint is in the file: one 3-D view of the world (depth left out of it), colour and
+    depth as two separate 2-D views, ONE clearance plot of the minimum, speed, latency, count."""
+    run, sim = tmp_path / "run.rrd", tmp_path / "sim.rrd"
+    R.open_recording(f"save:{run}").close()
+    R.open_recording(f"save:{sim}", app_id="ppc-simulate", focus=([0, 0, 0], [1, 1, 1])).close()
+    views = R.read_blueprint(run)
+    by_class: dict[str, list[str]] = {}
+    for name, v in views.items():
+        by_class.setdefault(v["class"], []).append(name)
+    assert len(by_class["3D"]) == 1 and len(by_class["2D"]) == 2 and len(by_class["TextLog"]) == 1
+    world = views[by_class["3D"][0]]
+    assert world["origin"] == R.WORLD and f"- {R.DEPTH}" in world["contents"]
+    cameras = sorted(views[n]["contents"][0] for n in by_class["2D"])
+    assert cameras == sorted([R.RGB, R.DEPTH])  # depth is its own view, never drawn over colour
+    plotted = [c for n in by_class["TimeSeries"] for c in views[n]["contents"]]
+    assert sorted(plotted) == sorted(
+        [R.CLEARANCE_MIN, R.LINK_CLEARANCE, R.SPEED, R.LATENCY, R.OBSTACLE_COUNT]
+    )
+    assert not any(c.startswith(R.CLEARANCE + "/") for c in plotted)  # no plot per obstacle id
+    sim_views = R.read_blueprint(sim)
+    assert {v["class"] for v in sim_views.values()} == {"3D", "TimeSeries", "TextLog"}
+
+
+def test_specs_are_checked_before_anything_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+    import time
+
+    with pytest.raises(R.RecordingError, match="not a Rerun URL"):
+        R.check_spec("connect:notaurl")
+    with socket.socket() as s:  # a port with nothing listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.monotonic()
+    with pytest.raises(R.RecordingError, match="no Rerun viewer answers"):
+        R.open_recording(f"connect:rerun+http://127.0.0.1:{port}/proxy")
+    assert time.monotonic() - t0 < 3.0  # fails fast, not after Rerun's own 12 s
+    with pytest.raises(R.RecordingError, match="is a directory"):
+        R.check_spec(f"save:{tmp_path}")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(R.RecordingError, match="does not exist"):
+        R.check_spec(f"save:{tmp_path}/file/x.rrd")
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "nowhere" / "python"))
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(R.RecordingError, match="viewer `rerun` is not installed"):
+        R.check_spec("spawn")

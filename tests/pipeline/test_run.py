@@ -56,6 +56,13 @@ def test_ppc_run_end_to_end_and_recording(tmp_path: Path) -> None:
     assert 0.01 < speeds.max() < 2.0 and speeds[-1] < 0.05
     clearance = np.concatenate(entities[R.child(R.CLEARANCE, "table")].values("Scalars:scalars"))
     assert clearance.min() > 0.0  # level - 1 > 0: never inside the table
+    # the viewer layout travels in the file; the start, the labels and the one clearance plot are logged
+    assert "workspace (robot base frame, m)" in R.read_blueprint(rrd)
+    assert R.START in entities and R.LABELS in entities and R.CLEARANCE_MIN in entities
+    lows = [
+        v for v in entities[R.CLEARANCE_MIN].values("Scalars:scalars") if v is not None
+    ]  # not the legend row
+    assert np.concatenate(lows).min() > 0.0
     pts = entities[R.CLOUD].values("Points3D:positions")[0]
     assert len(pts) > 10_000 and np.median(pts[:, 2]) > -0.2  # the cloud sits on the table (z ~ 0)
     summary = R.summarize_recording(rrd)
@@ -151,3 +158,67 @@ def test_live_rgbd_frames_to_obstacles(ports, procs, tmp_path: Path) -> None:
     assert code == 0, err
     s = json.loads(summary.read_text())
     assert s["rejected_frames"] == 1 and s["published"] == 1
+
+
+def ppc_run(*args: str, timeout: float = 150) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", "run", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)  # fmt: skip
+
+
+def test_bad_input_is_refused_before_any_node_starts(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    cases = [
+        (["/nope"], "/nope: no such dataset"),
+        ([str(DATASET), "--target", "nan", "0", "0.2"], "--target[0]"),
+        ([str(DATASET), "--timeout", "-1"], "--timeout"),
+        ([str(DATASET), "--plot", f"{blocker}/run.png"], "--plot"),
+        ([str(DATASET), "--workdir", f"{blocker}/w"], "--workdir"),
+        ([str(DATASET), "--rerun", f"save:{blocker}/x.rrd"], "--rerun"),
+        ([str(DATASET), "--rerun", "connect:notaurl"], "not a Rerun URL"),
+        ([str(DATASET), "--target-above", "obj1", "-0.1"], "HEIGHT"),
+    ]
+    for args, words in cases:
+        t0 = time.monotonic()
+        proc = ppc_run(*args)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, (args, proc.stderr)
+        assert "ppc run: " in proc.stderr and words in proc.stderr, (args, proc.stderr)
+        assert "motion node pid" not in proc.stderr and time.monotonic() - t0 < 15, args
+
+
+def test_target_inside_the_table_ends_the_run_not_reached() -> None:
+    t0 = time.monotonic()
+    proc = ppc_run(str(DATASET), "--frames", "0", "--target", "0.45", "0", "-0.05", "--json")
+    assert proc.returncode == 1, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["reached"] is False and s["status"] == "stopped" and "table" in s["detail"]
+    assert "stopped for" in s["ended"] and time.monotonic() - t0 < 60  # not the 60 s timeout
+
+
+def test_all_frames_bad_exits_1_with_the_cause_on_the_terminal(tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    for sub in ("color", "depth"):
+        (bad / sub).mkdir(parents=True)
+        for name in sorted((DATASET / sub).iterdir())[:2]:
+            (bad / sub / name.name).write_bytes(name.read_bytes()[:300])  # truncated images
+    (bad / "camera.json").write_bytes((DATASET / "camera.json").read_bytes())
+    proc = ppc_run(str(bad), "--json")
+    assert proc.returncode == 1, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["frames"] == 0 and s["reached"] is False
+    assert "truncated" in proc.stderr  # the perception node's reason, repeated by ppc run
+
+
+def test_targets_from_what_was_seen() -> None:
+    unknown = ppc_run(str(DATASET), "--frames", "0", "--target-above", "nosuch")
+    assert unknown.returncode == 2 and "Traceback" not in unknown.stderr, unknown.stderr
+    assert "ppc run: --target-above nosuch: no object 'nosuch'" in unknown.stderr and "obj1" in unknown.stderr
+    # above the object nearest to a point over the middle of the table, 0.1 m over its top
+    proc = ppc_run(str(DATASET), "--frames", "0", "--target-near", "0.55", "-0.06", "0.2", "--target-height", "0.1",
+                   "--json")  # fmt: skip
+    assert proc.returncode in (0, 1) and "Traceback" not in proc.stderr, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["target_object"] and s["error"] is None
+    assert f"above {s['target_object']}" in proc.stderr
+    assert s["reached"] is True, s["detail"]
+    assert np.linalg.norm(np.array(s["final_ee"]) - s["target"]) < 0.01
