@@ -5,17 +5,16 @@ is a superellipsoid rotated about z only (objects stand on the table), with
 
 * orientation: the yaw of the minimum-area rectangle around the part's footprint;
 * centre and semi-axes: the box around the part's points in that orientation;
-* exponent m: the candidate (``FitConfig.exponents``) whose shape, once scaled to contain the
-  points, has the smallest volume (boxes pick large m, round things m near 1);
+* exponent m: the candidate (``FitConfig.exponents``) whose scaled shape has the smallest volume
+  (one m for all three axes: a can's flat top wants a large m as a box does, a ball m = 1);
 * containment, by construction: the shape is scaled about its centre by
   ``k = max_i level(p_i) * (1 + margin)``. ``level`` is homogeneous of degree one in the offset from
   the centre, so after scaling every point has ``level <= 1 / (1 + margin)``: the point pushed out
   from the centre by the margin is still inside. Every observed point is routed to exactly one part
   and each part is scaled over all of its points, so each observed point is inside its part.
 
-What the camera cannot see is filled in with virtual points (contained like the observed ones),
-then *carved*: a virtual point is dropped when the camera saw through it (the depth measured along
-its pixel's ray is beyond it), so only space that is occluded or unobserved is assumed solid.
+What the camera cannot see is filled in with virtual points, then *carved*: one is dropped when
+the camera saw through it, so only space that is occluded or unobserved is assumed solid.
 
 * the bottom: under a sample of the points of an object resting on the table (lowest point within
   ``rest_height``), columns of points down to z = 0. Under a can's top the columns are hidden
@@ -25,21 +24,14 @@ its pixel's ray is beyond it), so only space that is occluded or unobserved is a
   can shows only its front half), the sample is also copied away from the camera by up to the
   difference (at most ``hidden_max``), assuming a footprint about as deep as it is wide.
 
-Containment is checked on few points, exactly: the part's points are cut into horizontal slabs and
-replaced by the vertices of each slab's 2-D convex hull at the slab's lowest and highest z. Every
-point lies in the convex hull of those vertices, and ``level`` is convex (a 2m-norm of a linear
-map, m >= 1), so its maximum over the points is at most its maximum over the vertices. ``level``
-also grows with each absolute coordinate in the shape's frame, so of the vertices only those that
-no other vertex dominates in all three (|x|, |y|, |z|) about the centre can hold the maximum, and
-only those are evaluated. The scale carries a factor 1 + 1e-9 so that floating-point rounding (in
-these steps and in the later change to the base frame) cannot leave a point outside.
+Containment is checked on few points, exactly: the hull vertices of :mod:`perception.hulls`, of
+which only those that no other vertex dominates in all three (|x|, |y|, |z|) about the centre
+are evaluated (``level`` grows with each absolute coordinate). The scale carries a factor
+1 + 1e-9 so that floating-point rounding cannot leave a point outside.
 
-Splitting (non-convex objects: a lamp, an L-shape, two touching objects): a part is cut in two along
-one axis of its frame where the two boxes around the halves have the smallest total volume; the cut
-is kept when they take less than ``split_ratio`` of the part's box and each half spans at least
-``min_part_extent`` along the cut, greedily up to ``max_parts``. The cut search runs on a subsample
-of the observed and virtual points (prefix/suffix extents of sorted coordinates: O(n log n) per
-axis); every point is then routed down the same cuts.
+Splitting (non-convex objects: a lamp, an L-shape, two touching objects): greedy cuts found by
+:mod:`perception.cuts`, kept when the pieces' boxes take less than ``split_ratio`` of the part's
+box, up to ``max_parts``; the search runs on a subsample, then every point is routed down the cuts.
 """
 
 from __future__ import annotations
@@ -54,8 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid, levels
+from perception.cuts import best_cut, box_volume
 from perception.errors import ConfigError, PerceptionError
-from perception.geometry import min_area_angle, monotone_chain, rot_z
+from perception.geometry import min_area_angle, rot_z
+from perception.hulls import hull_vertices
 
 
 @dataclass(frozen=True)
@@ -66,7 +60,7 @@ class FitConfig:
     max_parts: int = 6
     split_ratio: float = 0.7  # keep a cut when the halves' boxes take less than this of the parent's
     min_part_extent: float = 0.02  # each half spans at least this along the cut axis
-    exponents: tuple[float, ...] = (1.0, 2.0, 4.0)  # candidates for m (each costs a shape evaluation)
+    exponents: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)  # candidates for m (each costs a shape evaluation)
     min_semi_axis: float = 0.005
     extend_to_table: bool = True
     rest_height: float = 0.08  # only objects whose lowest point is this close to the table rest on it
@@ -78,6 +72,7 @@ class FitConfig:
     exponent_points: int = 300  # at most this many (non-dominated) hull vertices choose the exponent
     slab: float = 0.004  # minimum slab thickness of the containment hulls
     min_part_fraction: float = 0.05  # a part keeps at least this fraction of the search points
+    small_points: int = 400  # fewer observed points: one box-shaped superellipsoid (fit_box), no search
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -91,6 +86,7 @@ class FitConfig:
             "search_points": self.search_points >= 2,
             "exponent_points": self.exponent_points >= 1,
             "column_levels": self.column_levels >= 1,
+            "small_points": self.small_points >= 0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
@@ -142,109 +138,6 @@ def _yawed(
 def _local(points: NDArray[np.floating], yaw: float) -> NDArray[np.float64]:
     """Points (k, 3) in a frame rotated by ``yaw`` about z."""
     return _yawed(points, yaw)[0]
-
-
-@numba.njit(cache=True, nogil=True)
-def _slab_hulls(
-    points: NDArray[np.floating], ids: NDArray[np.intp], slab: float, nslab: int, w: float
-) -> NDArray[np.float64]:
-    """For the points ``points[ids]``: per horizontal slab (at most ``nslab``, at least ``slab``
-    thick), the 2-D hull vertices of the slab's points reduced to ``w``-wide columns, at the slab's
-    lowest and highest z (see hull_vertices)."""
-    xmin, xmax = np.inf, -np.inf
-    zmin, zmax = np.inf, -np.inf
-    for q in range(len(ids)):
-        i = ids[q]
-        xmin = min(xmin, points[i, 0])
-        xmax = max(xmax, points[i, 0])
-        zmin = min(zmin, points[i, 2])
-        zmax = max(zmax, points[i, 2])
-    g = max(slab, (zmax - zmin) / nslab)
-    ncell = int((xmax - xmin) / w) + 1
-    ext = np.empty((nslab, ncell, 2))  # per slab and column: (-min y, max y), together for locality
-    ext[:] = -np.inf
-    zlo = np.full(nslab, np.inf)
-    zhi = np.full(nslab, -np.inf)
-    # products, not quotients: a point may then fall an ulp outside its column [x, x + w] (so may
-    # it with a quotient); the containment scale's 1e-9 slack covers that
-    inv_g, inv_w = 1.0 / g, 1.0 / w
-    for q in range(len(ids)):
-        i = ids[q]
-        z = np.float64(points[i, 2])
-        y = np.float64(points[i, 1])
-        s = min(int((z - zmin) * inv_g), nslab - 1)
-        c = min(int((points[i, 0] - xmin) * inv_w), ncell - 1)
-        ext[s, c, 0] = max(ext[s, c, 0], -y)  # min/max, not branches: these are unpredictable
-        ext[s, c, 1] = max(ext[s, c, 1], y)
-        zlo[s] = min(zlo[s], z)
-        zhi[s] = max(zhi[s], z)
-    px = np.empty(2 * ncell + 2)
-    py = np.empty(2 * ncell + 2)
-    hx = np.empty(4 * ncell + 5)
-    hy = np.empty(4 * ncell + 5)
-    out = np.empty((16 * nslab, 3))  # grown by doubling: a bound from ncell would be large to allocate
-    total = 0
-    for s in range(nslab):
-        if zlo[s] > zhi[s]:
-            continue
-        # the corners of each occupied column's rectangle [x, x + w] x [ylo, yhi] contain its
-        # points; on each grid line x = xmin + k w only the lowest and highest corner can be a hull
-        # vertex, and the lines come in x order, so the hull needs no sort
-        m = 0
-        for k in range(ncell + 1):
-            lo = np.inf
-            hi = -np.inf
-            if k < ncell:
-                lo = -ext[s, k, 0]
-                hi = ext[s, k, 1]
-            if k > 0:
-                lo = min(lo, -ext[s, k - 1, 0])
-                hi = max(hi, ext[s, k - 1, 1])
-            if lo > hi:
-                continue  # no column on either side of this line is occupied
-            px[m], py[m] = xmin + k * w, lo
-            m += 1
-            if hi > lo:
-                px[m], py[m] = xmin + k * w, hi
-                m += 1
-        nh = monotone_chain(px, py, m, hx, hy)
-        two = zhi[s] > zlo[s]
-        need = total + (2 * nh if two else nh)
-        if need > out.shape[0]:
-            grown = np.empty((max(2 * out.shape[0], need), 3))
-            grown[:total] = out[:total]
-            out = grown
-        for i in range(nh):
-            out[total, 0], out[total, 1], out[total, 2] = hx[i], hy[i], zlo[s]
-            total += 1
-            if two:
-                out[total, 0], out[total, 1], out[total, 2] = hx[i], hy[i], zhi[s]
-                total += 1
-    return out[:total]
-
-
-THREE_PIECE_GAIN = 0.85  # a three-piece cut must beat the best two-piece cut by 15 % ...
-THREE_PIECE_RATIO = 0.5  # ... and halve the part's box volume
-SLABS = 32  # slabs per part at most: the prism over a slab overestimates a round top by ~1/(2 SLABS^2)
-
-
-def hull_vertices(
-    points: NDArray[np.floating], slab: float, cell: float = 0.001, ids: NDArray[np.intp] | None = None
-) -> NDArray[np.float64]:
-    """Vertices whose convex hull contains ``points`` (k, 3) (or ``points[ids]``): per horizontal
-    slab (at most ``SLABS``, at least ``slab`` thick), the 2-D convex hull of the slab's points at
-    its lowest and highest z.
-
-    To stay linear in the number of points, each slab's points are first reduced to the corners of
-    the rectangles ``[x, x + cell] x [y_min, y_max]`` of ``cell``-wide columns (which contain them),
-    so the hull is at most ``cell`` metres looser than the exact one."""
-    p = np.ascontiguousarray(
-        points, dtype=points.dtype if points.dtype in (np.float32, np.float64) else np.float64
-    )
-    idx = np.arange(len(p)) if ids is None else np.asarray(ids, dtype=np.intp)
-    if len(idx) == 0:
-        return np.empty((0, 3))
-    return _slab_hulls(p, idx, float(slab), SLABS, float(cell))
 
 
 Visibility = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
@@ -326,169 +219,6 @@ def virtual_points(
     return virt
 
 
-def _box_volume(lo: NDArray[np.float64], hi: NDArray[np.float64], floor: float) -> float:
-    """Volume of the box [lo, hi], each side at least ``floor``."""
-    return math.prod(max(float(b - a), floor) for a, b in zip(lo, hi))
-
-
-@numba.njit(cache=True, nogil=True)
-def _box(lo: NDArray[np.float64], hi: NDArray[np.float64], i: int, floor: float) -> float:
-    """Volume of the box of row ``i`` of the running extents, each side at least ``floor``."""
-    return max(hi[i, 0] - lo[i, 0], floor) * max(hi[i, 1] - lo[i, 1], floor) * max(hi[i, 2] - lo[i, 2], floor)
-
-
-@numba.njit(cache=True, nogil=True)
-def _best_cut(
-    local: NDArray[np.float64],
-    orders: NDArray[np.intp],
-    min_count: int,
-    floor: float,
-    min_extent: float,
-    bins: int,
-    split_ratio: float,
-    gain3: float,
-    ratio3: float,
-) -> tuple[float, int, float, float, int]:
-    """Kernel of :func:`best_cut`: (volume, axis, first threshold, second threshold, thresholds).
-    ``orders`` (3, n): the points' order along each axis (any order among equal coordinates gives
-    the same result: a cut never separates equal coordinates)."""
-    n = local.shape[0]
-    best, best_ax, best_t = np.inf, -1, 0.0
-    if n < 2 * min_count:
-        return best, best_ax, best_t, 0.0, 0
-    b3, b3_ax, b3_t1, b3_t2 = np.inf, -1, 0.0, 0.0
-    s = np.empty((n, 3))
-    lo = np.empty((n, 3))
-    hi = np.empty((n, 3))
-    rlo = np.empty((n, 3))
-    rhi = np.empty((n, 3))
-    left = np.empty(n)
-    whole = 0.0
-    for ax in range(3):
-        order = orders[ax]
-        for i in range(n):
-            for d in range(3):
-                s[i, d] = local[order[i], d]
-        for d in range(3):  # prefix and suffix extents: the boxes of s[: i + 1] and s[i:]
-            lo[0, d] = hi[0, d] = s[0, d]
-            rlo[n - 1, d] = rhi[n - 1, d] = s[n - 1, d]
-        for i in range(1, n):
-            for d in range(3):
-                lo[i, d] = min(lo[i - 1, d], s[i, d])
-                hi[i, d] = max(hi[i - 1, d], s[i, d])
-                j = n - 1 - i
-                rlo[j, d] = min(rlo[j + 1, d], s[j, d])
-                rhi[j, d] = max(rhi[j + 1, d], s[j, d])
-        whole = _box(lo, hi, n - 1, floor)
-        a0, a1 = s[0, ax], s[n - 1, ax]
-        # two pieces: the left holds s[: i + 1]; each side needs enough points and extent
-        for i in range(n - 1):
-            left[i] = _box(lo, hi, i, floor)
-            if i < min_count - 1 or i >= n - min_count:
-                continue
-            if not (
-                s[i, ax] < s[i + 1, ax] and s[i, ax] - a0 >= min_extent and a1 - s[i + 1, ax] >= min_extent
-            ):
-                continue
-            total = left[i] + _box(rlo, rhi, i + 1, floor)
-            if total < best:
-                best, best_ax, best_t = total, ax, 0.5 * (s[i, ax] + s[i + 1, ax])
-        if ax != 2 or bins < 3 or n < 3 * min_count or best < split_ratio * whole:
-            continue  # three pieces only stacked (base, pole, shade); not needed when two do
-        # three pieces: cuts at ``bins`` evenly spaced positions (not quantiles, so that a flat
-        # face full of equal coordinates cannot hide a cut); the middle piece's box from per-bin
-        # extents, all (first, second) cut pairs
-        span = a1 - a0
-        if span <= 0:
-            continue
-        edges = np.empty(bins + 1, dtype=np.int64)
-        edges[0] = 0
-        nb = 1
-        p = 0
-        for k in range(1, bins):
-            v = a0 + span * k / bins
-            while p < n and s[p, ax] < v:  # searchsorted, side="left"
-                p += 1
-            if 0 < p < n and p != edges[nb - 1]:
-                edges[nb] = p
-                nb += 1
-        edges[nb] = n
-        if nb < 3:
-            continue
-        blo = np.empty((nb, 3))
-        bhi = np.empty((nb, 3))
-        for b in range(nb):
-            for d in range(3):
-                blo[b, d] = np.inf
-                bhi[b, d] = -np.inf
-            for i in range(edges[b], edges[b + 1]):
-                for d in range(3):
-                    blo[b, d] = min(blo[b, d], s[i, d])
-                    bhi[b, d] = max(bhi[b, d], s[i, d])
-        mlo = np.empty((1, 3))
-        mhi = np.empty((1, 3))
-        for bi in range(1, nb - 1):  # left [0, ci), middle [ci, cj), right [cj, n)
-            ci = edges[bi]
-            for d in range(3):
-                mlo[0, d] = np.inf
-                mhi[0, d] = -np.inf
-            for bj in range(bi + 1, nb):
-                for d in range(3):  # the middle piece grows by bin bj - 1
-                    mlo[0, d] = min(mlo[0, d], blo[bj - 1, d])
-                    mhi[0, d] = max(mhi[0, d], bhi[bj - 1, d])
-                cj = edges[bj]
-                if ci < min_count or cj - ci < min_count or n - cj < min_count:
-                    continue
-                if (
-                    s[ci - 1, ax] - a0 < min_extent
-                    or s[cj - 1, ax] - s[ci, ax] < min_extent
-                    or a1 - s[cj, ax] < min_extent
-                ):
-                    continue
-                total = left[ci - 1] + _box(mlo, mhi, 0, floor) + _box(rlo, rhi, cj, floor)
-                if total < b3:
-                    b3, b3_ax = total, ax
-                    b3_t1 = 0.5 * (s[ci - 1, ax] + s[ci, ax])
-                    b3_t2 = 0.5 * (s[cj - 1, ax] + s[cj, ax])
-    # three pieces only for a strong gain: they also fit the shell-and-shadow point sets of plain
-    # boxes and cans a little better than one box, and fewer, larger parts are preferred
-    if b3 < gain3 * best and b3 < ratio3 * whole:
-        return b3, b3_ax, b3_t1, b3_t2, 2
-    return best, best_ax, best_t, 0.0, 0 if best_ax < 0 else 1
-
-
-def best_cut(
-    local: NDArray[np.float64],
-    min_count: int,
-    floor: float,
-    min_extent: float = 0.0,
-    bins: int = 32,
-    split_ratio: float = 0.7,
-) -> tuple[float, int, tuple[float, ...]]:
-    """The cut of a part (in its frame) along one axis into two or three pieces minimising the
-    pieces' total box volume: (total volume, axis, thresholds). Two pieces: every split point of
-    the sorted coordinates; three pieces, along z only (a lamp: base, pole, shade; no single cut
-    helps there): pairs of ``bins`` evenly spaced positions, tried when two pieces save less than
-    ``split_ratio`` and taken when 15 % better than two and under half the part's box. Each piece
-    keeps ``min_count`` points and ``min_extent`` metres along the axis; volume is inf when no cut
-    qualifies. O(n log n + bins^2) per axis (numba: it runs once per tree node, on a few hundred
-    points, where numpy's per-call overhead dominated)."""
-    local = np.ascontiguousarray(local, dtype=np.float64)
-    orders = np.argsort(local.T, axis=1)  # numpy's SIMD sort beats numba's several times
-    v, ax, t1, t2, k = _best_cut(
-        local,
-        orders,
-        int(min_count),
-        float(floor),
-        float(min_extent),
-        int(bins),
-        float(split_ratio),
-        THREE_PIECE_GAIN,
-        THREE_PIECE_RATIO,
-    )
-    return float(v), int(ax), (t1, t2)[:k]
-
-
 @dataclass
 class _Node:
     idx: NDArray[np.intp]  # search-sample indices in this part
@@ -508,7 +238,7 @@ def _make_node(
     return _Node(
         idx,
         yaw,
-        _box_volume(lo, hi, floor),
+        box_volume(lo, hi, floor),
         best_cut(local, min_count, floor, config.min_part_extent, split_ratio=config.split_ratio),
     )
 
@@ -619,11 +349,15 @@ def fit_object(
     view_xy: NDArray[np.float64] | None = None,
     config: FitConfig | None = None,
     free: Visibility | None = None,
+    loose: NDArray[np.floating] | None = None,
 ) -> ObjectFit:
     """Fit one object's observed points (k, 3), table frame, with up to ``max_parts`` superellipsoids.
 
     ``view_xy``: horizontal direction from the camera to the object (table frame), for the hidden
-    back side (None: no back copies); ``free``: visibility test for carving the virtual points.
+    back side (None: no back copies); ``free``: visibility test for carving the virtual points;
+    ``loose``: more observed points (flying pixels along the silhouette, the bottom rim) that are
+    contained like the others but take no part in the cut search or the virtual points, so that
+    their randomness from frame to frame does not change how the object is split.
     Every observed point ends up with ``level * (1 + margin) <= 1`` in at least one part."""
     config = config or FitConfig()
     t0 = time.perf_counter()
@@ -636,14 +370,19 @@ def fit_object(
             f"fit_object: points must be a finite (k, 3) array, got shape {obs.shape}"
             + ("" if obs.ndim != 2 or obs.shape[1] != 3 else " with non-finite values")
         )
-    n_obs = len(obs)
     virt = virtual_points(obs, view_xy, config, free, rng)
     # the observed points keep their precision (float32 from the depth image: the kernels read them
     # exactly into float64); the virtual ones, helpers only, are rounded to it
-    allp = np.concatenate([obs, virt.astype(obs.dtype)])
+    shaping = np.concatenate([obs, virt.astype(obs.dtype)])
     search = (
-        allp if len(allp) <= config.search_points else allp[rng.integers(0, len(allp), config.search_points)]
+        shaping
+        if len(shaping) <= config.search_points
+        else shaping[rng.integers(0, len(shaping), config.search_points)]
     )
+    if loose is not None and len(loose):
+        obs = np.concatenate([obs, np.asarray(loose, dtype=obs.dtype)])
+    n_obs = len(obs)
+    allp = np.concatenate([obs, virt.astype(obs.dtype)])
     search = search.astype(np.float64)
     min_count = max(8, int(config.min_part_fraction * len(search)))
     root = _make_node(search, np.arange(len(search)), min_count, config)
@@ -696,3 +435,16 @@ def fit_object(
         (time.perf_counter() - t0) * 1000.0,
         {"virtual_points": len(virt), "hull_vertices": n_support, "parts": len(parts)},
     )
+
+
+def fit_box(lo: NDArray[np.float64], hi: NDArray[np.float64], n_points: int, config: FitConfig) -> FittedPart:
+    """A small object's one superellipsoid: the box [lo, hi] (fit frame, axis-aligned) with the
+    largest candidate exponent m, scaled by ``3^(1/(2m)) (1 + margin) (1 + 1e-9)``: the box's
+    corners have level ``3^(1/(2m))`` in the unscaled shape, so after scaling every corner, hence
+    (level is convex) the whole box and every point in it, has level <= 1 / (1 + margin). No
+    search, no hull: for the many small components a real frame has (speckle, far clutter)."""
+    m = float(max(config.exponents))
+    half = np.maximum(0.5 * (np.asarray(hi, float) - np.asarray(lo, float)), config.min_semi_axis)
+    scale = 3.0 ** (1.0 / (2.0 * m)) * (1.0 + config.margin) * (1.0 + 1e-9)
+    shape = Superellipsoid.trusted(0.5 * (np.asarray(lo, float) + hi), half * scale, m, np.eye(3))
+    return FittedPart(shape, int(n_points), 8, scale, 1.0 / scale)

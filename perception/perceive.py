@@ -1,15 +1,24 @@
-"""One RGB-D frame -> the table slab and superellipsoid obstacles in the robot base frame.
+"""One RGB-D frame -> the table slab and superellipsoid obstacles in the robot base frame, with the
+safety contract's figures (docs/perception.md).
 
 Stages (each timed, milliseconds in ``PerceptionResult.timings``):
 
-    cloud    grid depth and validity mask (points are built later, only for the pixels used)
-    table    support plane (RANSAC + refinement), table frame, visible region, m = 2 slab
-    segment  points above the table -> depth-aware connected components -> supported objects
-    fit      superellipsoids per object (containment by construction, splitting)
+    cloud    grid depth, validity, intrinsics sanity (points are built later, only where used)
+    table    support plane (RANSAC, judged by perception.support), table frame, slab; or none trusted
+    segment  every pixel classified (perception.workspace); the robot's body removed; the rest of
+             the workspace -> depth-aware connected components; bounded noise counted
+    fit      superellipsoids per component (containment by construction, splitting); components
+             standing on the support get their hidden bottom and back filled
     (track)  stable ids across frames: :class:`Perceiver`
 
-Use :func:`perceive_frame` for one frame (ids in detection order) or :class:`Perceiver` for a stream
-(ids stable across frames of a static scene, the table plane reused as a RANSAC hypothesis).
+Why the contract holds: every workspace pixel gets exactly one class; a CANDIDATE or GRAZING
+pixel not removed as the robot belongs to exactly one component; a component is either noise
+(bounded size, counted) or fitted, and the fit contains every one of its points (perception.fit);
+SLAB pixels are inside the slab by the classification's own test. ``coverage`` is the fraction of
+the required points so covered, and :func:`perception.result.verify_coverage` recomputes it from
+the obstacles themselves. When no support surface can be trusted there is no SUPPORT class: every
+workspace point is then inside an obstacle or counted as noise (the safe fallback, with a warning).
+
 Bad frames raise :class:`perception.errors.FrameError` with the frame's path; catch
 :class:`perception.errors.PerceptionError` to skip a frame and go on.
 """
@@ -18,173 +27,99 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.superellipsoid import Superellipsoid
+from motion.validation import integer, number
 from perception.cloud import flat_points, grid_depth, rays, seen_through, valid_mask
-from perception.errors import FrameError
-from perception.fit import FitConfig, fit_object
+from perception.clusters import Cluster, ClusterOptions, FrameState, components
+from perception.errors import ConfigError, FrameError
+from perception.fit import FitConfig, ObjectFit, fit_box, fit_object
 from perception.frames import Intrinsics, RGBDFrame
-from perception.geometry import centroid, in_convex_hull, invert, transform
-from perception.segment import SegmentConfig, object_mask, segment, split_footprint
-from perception.table import Plane, TableConfig, find_table
+from perception.geometry import invert
+from perception.result import (
+    PerceivedObstacle,
+    PerceptionResult,
+    build_result,
+    containment,
+    obstacle_id,
+    to_frame,
+    verify_coverage,
+)
+from perception.sanity import intrinsics_warnings, pose_tilt_warning
+from perception.segment import SegmentConfig
+from perception.table import Plane, Table, TableConfig, find_table
+from perception.workspace import (
+    CANDIDATE,
+    GRAZING,
+    OBJECT,
+    OUTSIDE,
+    ROBOT,
+    SLAB,
+    SUPPORT,
+    Coverage,
+    Workspace,
+    classify,
+    count_classes,
+)
+
+__all__ = [
+    "PerceivedObstacle",
+    "PerceptionConfig",
+    "PerceptionResult",
+    "Perceiver",
+    "RobotMask",
+    "containment",
+    "perceive_frame",
+    "to_frame",
+    "verify_coverage",
+    "warm_up",
+]
+
+RobotMask = Callable[[NDArray[np.float32]], NDArray[np.bool_]]
+"""Base-frame points (N, 3) -> True where a point is on the robot's body (the self-filter)."""
 
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """All perception parameters (metres unless stated)."""
+    """All perception parameters (metres unless stated); every field is range-checked."""
 
     stride: int = 1  # process every stride-th pixel (1 = full resolution)
     min_depth: float = 0.15
     max_depth: float = 3.0
     max_pixels: int = 1_300_000  # larger frames are processed at a coarser stride (with a warning)
     min_valid: int = 500  # fewer valid depth readings than this: the frame is unusable
-    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None  # base-frame box
+    workspace: Workspace | None = None  # base-frame box; None: the arm's reach (Workspace.reach)
+    support_tolerance: float = 0.012  # points this close to the support plane are on it (exempt)
+    noise_extent: float = 0.10  # m, a noise component spans at most this (and < segment.min_pixels)
+    robot_in_view: bool = False  # the robot can be in view: warn when a frame comes without its joints
     table: TableConfig = field(default_factory=TableConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     fit: FitConfig = field(default_factory=FitConfig)
     track_distance: float = 0.06  # m, an object within this of a tracked one keeps its id
     track_keep: int = 5  # frames an unseen object keeps its id
 
+    def __post_init__(self) -> None:
+        integer("stride", self.stride, ConfigError, minimum=1)
+        integer("max_pixels", self.max_pixels, ConfigError, minimum=1)
+        integer("min_valid", self.min_valid, ConfigError, minimum=1)
+        integer("track_keep", self.track_keep, ConfigError, minimum=0)
+        number("min_depth", self.min_depth, ConfigError, positive=True)
+        number("max_depth", self.max_depth, ConfigError, minimum=self.min_depth)
+        number("support_tolerance", self.support_tolerance, ConfigError, positive=True, maximum=0.1)
+        number("noise_extent", self.noise_extent, ConfigError, minimum=0.0, maximum=0.5)
+        number("track_distance", self.track_distance, ConfigError, positive=True)
+        if self.workspace is not None and not isinstance(self.workspace, Workspace):
+            raise ConfigError(f"workspace: expected a Workspace box, got {self.workspace!r}")
+
     def with_margin(self, margin: float) -> PerceptionConfig:
         return replace(self, fit=replace(self.fit, margin=margin))
 
 
-@dataclass
-class PerceivedObstacle:
-    """One superellipsoid obstacle in the robot base frame."""
-
-    id: str
-    label: str  # "table" or "object"
-    shape: Superellipsoid
-    object_id: int | None = None  # objects: the tracked object it belongs to
-    part: int = 0  # index of the part within its object (lowest first)
-    points: int = 0  # observed points it was fitted to
-    stats: dict[str, float] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Scene-file obstacle keys (``id``, ``center``, ``semi_axes``, ``m``, ``rotation`` [w, x, y, z])
-        plus ``label``, ``object``, ``part``, ``points`` and ``fit`` statistics."""
-        out: dict[str, Any] = {"id": self.id, **self.shape.to_dict()}
-        out.setdefault("rotation", [1.0, 0.0, 0.0, 0.0])
-        out["label"] = self.label
-        if self.object_id is not None:
-            out["object"] = self.object_id
-            out["part"] = self.part
-        out["points"] = self.points
-        out["fit"] = {k: round(float(v), 6) for k, v in self.stats.items()}
-        return out
-
-
-def obstacle_id(object_id: int, part: int) -> str:
-    """``obj3`` for an object's first part, ``obj3.1``, ``obj3.2`` ... for the others."""
-    return f"obj{object_id}" if part == 0 else f"obj{object_id}.{part}"
-
-
-@dataclass
-class PerceptionResult:
-    """What one frame yields. Positions in the robot base frame (metres)."""
-
-    index: int
-    name: str
-    stamp: float
-    T_base_camera: NDArray[np.float64]  # the pose used: given, or estimated from the table
-    pose_source: str  # "given" or "table" (base frame placed on the table, z up, under the optical axis)
-    table: PerceivedObstacle
-    objects: list[PerceivedObstacle]
-    plane: Plane  # table plane in the camera frame
-    stride: int
-    timings: dict[str, float]  # milliseconds per stage and "total"
-    stats: dict[str, Any]
-    warnings: list[str] = field(default_factory=list)
-    # internals for point labels, verification and display
-    _z: NDArray[np.float32] | None = None  # (h, w) grid depth, metres (may share the frame's depth array)
-    _valid: NDArray[np.bool_] | None = None
-    _intrinsics: Intrinsics | None = None
-    _object_pixels: dict[int, NDArray[np.intp]] = field(
-        default_factory=dict
-    )  # object id -> flat grid indices
-    _object_points: dict[int, NDArray[np.float32]] = field(default_factory=dict)  # table frame
-    _object_centres: dict[int, NDArray[np.float64]] = field(default_factory=dict)  # centroids, base frame
-    _T_base_table: NDArray[np.float64] | None = None
-
-    @property
-    def obstacles(self) -> list[PerceivedObstacle]:
-        """The table first, then every object part."""
-        return [self.table, *self.objects]
-
-    @property
-    def object_ids(self) -> list[int]:
-        return sorted({o.object_id for o in self.objects if o.object_id is not None})
-
-    def to_dict(self) -> dict[str, Any]:
-        """The ``ppc perceive --json`` line."""
-        return {
-            "frame": self.index,
-            "name": self.name,
-            "stamp": self.stamp,
-            "T_base_camera": np.round(self.T_base_camera, 9).tolist(),
-            "pose_source": self.pose_source,
-            "obstacles": [o.to_dict() for o in self.obstacles],
-            "timings_ms": {k: round(v, 3) for k, v in self.timings.items()},
-            "stats": self.stats,
-            "warnings": self.warnings,
-        }
-
-    def object_points(self) -> dict[int, NDArray[np.float64]]:
-        """Observed points of each object (object id -> (k, 3), base frame)."""
-        T = self._T_base_table
-        return {oid: transform(T, p.astype(np.float64)) for oid, p in self._object_points.items()}
-
-    def point_labels(self) -> NDArray[np.int32]:
-        """(h, w) per processing-grid pixel: object id (>= 1), 0 table (plane inlier band), -1 other."""
-        assert self._z is not None and self._valid is not None and self._intrinsics is not None
-        out = np.full(self._valid.shape, -1, dtype=np.int32)
-        fu, fv = rays(self._intrinsics, self.stride)
-        band = self._valid & (
-            np.abs(self.plane.height_grid(self._z, fu, fv)) < np.float32(self.stats["table_band"])
-        )
-        out[band] = 0
-        flat = out.reshape(-1)
-        for oid, pix in self._object_pixels.items():
-            flat[pix] = oid
-        return out
-
-    def cloud(self) -> tuple[NDArray[np.float32], NDArray[np.int32]]:
-        """Valid points (k, 3) in the base frame and their labels (see :meth:`point_labels`)."""
-        assert self._z is not None and self._valid is not None and self._intrinsics is not None
-        labels = self.point_labels()[self._valid]
-        pts = flat_points(
-            self._z, np.flatnonzero(self._valid), self._intrinsics, self.stride, self.T_base_camera
-        )
-        return pts, labels
-
-    def relabel(self, mapping: dict[int, int]) -> None:
-        """Rename object ids (old -> new), e.g. after tracking."""
-        for o in self.objects:
-            if o.object_id is not None:
-                o.object_id = mapping[o.object_id]
-                o.id = obstacle_id(o.object_id, o.part)
-        self._object_pixels = {mapping[o]: p for o, p in self._object_pixels.items()}
-        self._object_points = {mapping[o]: p for o, p in self._object_points.items()}
-        self._object_centres = {mapping[o]: c for o, c in self._object_centres.items()}
-
-
-def to_frame(shape: Superellipsoid, T: NDArray[np.float64], *, validate: bool = True) -> Superellipsoid:
-    """A shape expressed in another frame: ``T`` maps the shape's frame to the new one (4x4).
-    ``validate=False`` skips the shape's checks, for a ``T`` known to be rigid (the perception's own)."""
-    R = T[:3, :3]
-    center, rotation = R @ shape.center + T[:3, 3], R @ shape.rotation
-    if validate:
-        return Superellipsoid(center, shape.semi_axes, shape.exponent, rotation)
-    return Superellipsoid.trusted(center, shape.semi_axes, shape.exponent, rotation)
-
-
-def _check_frame(frame: RGBDFrame) -> NDArray[np.float64] | None:
+def check_frame(frame: RGBDFrame) -> NDArray[np.float64] | None:
     """Check the frame's arrays; returns its camera pose as an exactly orthonormal rigid transform
     (the nearest rotation to one valid within 1e-4, as the dataset readers accept) or None."""
     where = frame.source or f"frame {frame.index}"
@@ -217,136 +152,139 @@ def _check_frame(frame: RGBDFrame) -> NDArray[np.float64] | None:
     return T
 
 
-def _free_space(
-    z: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-    intr: Intrinsics,
-    stride: int,
-    T_camera_table: NDArray[np.float64],
-) -> Any:
-    """Visibility test for the fitter: table-frame points the camera saw through or saw (the
-    depth read at their pixel is beyond them, or on them within 5 mm + 1 %: a virtual point on the
-    visible table under a lamp's shade is not inside anything); points out of view or without a
-    reading are not free (unknown is treated as possibly solid)."""
-
-    def free(points: NDArray[np.float64]) -> NDArray[np.bool_]:
-        return seen_through(points, T_camera_table, intr, stride, z, valid, 0.005, 0.01)
-
-    return free
+def upright_camera() -> NDArray[np.float64]:
+    """``T_base_camera`` when there is neither a pose nor a table: the base frame at the camera,
+    x along the camera's x, z up the image (-y), y forward along the optical axis."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    return T
 
 
-def perceive_frame(
-    frame: RGBDFrame, config: PerceptionConfig | None = None, *, prior: Plane | None = None
-) -> PerceptionResult:
-    """Perceive one frame: table slab and object obstacles in the base frame. Object ids are
-    1, 2, ... in detection order (use :class:`Perceiver` for ids stable across frames).
-
-    ``prior``: a table plane (camera frame) from an earlier frame, tried as a RANSAC hypothesis."""
-    config = config or PerceptionConfig()
-    t_start = time.perf_counter()
-    T_given = _check_frame(frame)
+def _cloud(frame: RGBDFrame, config: PerceptionConfig) -> FrameState:
+    """Processing stride, grid depth and validity; intrinsics warnings."""
+    T_given = check_frame(frame)
     where = frame.source or f"frame {frame.index}"
-    warnings: list[str] = []
+    warnings = intrinsics_warnings(frame.intrinsics, where)
     h_full, w_full = frame.depth.shape
-    stride = max(1, int(config.stride))
+    stride = int(config.stride)
     if h_full * w_full / stride**2 > config.max_pixels:
         stride = math.ceil(math.sqrt(h_full * w_full / config.max_pixels))
         warnings.append(
             f"{where}: {w_full}x{h_full} is larger than expected; processed every {stride}th pixel"
         )
-    area = stride * stride  # full-resolution pixels per grid pixel
-    intr = frame.intrinsics
-
-    # -- cloud: grid depth and validity; points are built only where a stage needs them (perception.cloud)
-    t = time.perf_counter()
     z = grid_depth(frame.depth, stride)
     valid = valid_mask(z, config.min_depth, config.max_depth)
-    n_valid = int(np.count_nonzero(valid))
-    if n_valid * area < config.min_valid:
+    n_valid = int(np.count_nonzero(valid)) * stride * stride
+    if n_valid < config.min_valid:
         raise FrameError(
-            f"{where}: no usable depth ({n_valid * area} readings in {config.min_depth:g}-{config.max_depth:g} m; "
+            f"{where}: no usable depth ({n_valid} readings in {config.min_depth:g}-{config.max_depth:g} m; "
             "all-zero, NaN or out of range)"
         )
-    t_cloud = time.perf_counter() - t
+    return FrameState(where, z, valid, frame.intrinsics, stride, warnings, T_given)
 
-    # -- table
-    t = time.perf_counter()
-    given = T_given is not None
+
+def _support(f: FrameState, config: PerceptionConfig, prior: Plane | None) -> None:
+    """The support surface and the frames: sets ``table`` (None when none is trusted, with a
+    warning), ``T_base_camera``, ``T_camera_fit`` and ``pose_source``."""
     tcfg = config.table
-    if stride > 1:  # keep the table's sampling in full-resolution pixels
+    if f.stride > 1:  # keep the table's sampling in full-resolution pixels
         tcfg = replace(
             tcfg,
-            sample_stride=max(1, tcfg.sample_stride // stride),
-            refine_stride=max(1, tcfg.refine_stride // stride),
-            region_stride=max(1, tcfg.region_stride // stride),
+            sample_stride=max(1, tcfg.sample_stride // f.stride),
+            refine_stride=max(1, tcfg.refine_stride // f.stride),
+            region_stride=max(1, tcfg.region_stride // f.stride),
         )
+    doubt = ""
     try:
-        table = find_table(z, valid, intr, stride, T_given, tcfg, prior)
+        table: Table | None = find_table(f.z, f.valid, f.intr, f.stride, f.T_given, tcfg, prior)
+        assert table is not None
+        if not table.choice.trusted:
+            doubt, table = table.choice.reason, None
     except FrameError as exc:
-        raise FrameError(f"{where}: {exc}") from None
-    T_camera_table = table.T_camera_table
-    T_base_camera = T_given if T_given is not None else invert(T_camera_table)
-    T_base_table = T_base_camera @ T_camera_table
-    t_table = time.perf_counter() - t
+        doubt, table = str(exc), None
+    if table is None:
+        f.warnings.append(
+            f"{f.where}: no support surface can be trusted ({doubt}): every workspace point is an obstacle"
+        )
+        f.T_base_camera = f.T_given if f.T_given is not None else upright_camera()
+        f.T_camera_fit = invert(f.T_base_camera)  # fit in the base frame (z up when the pose is given)
+        f.pose_source = "given" if f.T_given is not None else "camera"
+        return
+    f.table = table
+    f.T_camera_fit = table.T_camera_table
+    if f.T_given is not None:
+        f.T_base_camera, f.pose_source = f.T_given, "given"
+        f.warnings += pose_tilt_warning(table.plane.normal, f.T_given, f.where)
+    else:
+        f.T_base_camera, f.pose_source = invert(table.T_camera_table), "table"
 
-    # -- segment
-    t = time.perf_counter()
+
+def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | None) -> NDArray[np.uint8]:
+    """Every grid pixel's class (perception.workspace), the robot's body marked ROBOT."""
+    workspace = config.workspace
+    if workspace is None:
+        workspace = Workspace.everything() if f.pose_source == "camera" else Workspace.reach()
+    fu, fv = rays(f.intr, f.stride)
     scfg = config.segment
-    mask, n_grazing = object_mask(z, valid, intr, stride, table.plane.normal, table.plane.offset, scfg)
-    n_outside = 0
-    if config.workspace is not None:
-        flat = np.flatnonzero(mask)
-        pb = flat_points(z, flat, intr, stride, T_base_camera)
-        lo, hi = np.asarray(config.workspace[0], np.float32), np.asarray(config.workspace[1], np.float32)
-        out = ~np.all((pb >= lo) & (pb <= hi), axis=1)
-        mask.reshape(-1)[flat[out]] = False
-        n_outside = int(out.sum())
-    segs = segment(mask, z, scfg)
-    T_table_camera = invert(T_camera_table)
-    pts_all = flat_points(z, segs.order, intr, stride, T_table_camera)  # grouped by component, table frame
-    cam_in_table = T_table_camera[:3, 3]
-    min_pixels = max(3, int(scfg.min_pixels / area))
-    kept: list[
-        tuple[NDArray[np.intp], NDArray[np.float32], NDArray[np.float64]]
-    ] = []  # (grid pixels, table-frame points, centroid)
-    n_noise = n_unsupported = 0
-    for label in range(1, len(segs.counts)):
-        count = int(segs.counts[label])
-        if count < min_pixels:
-            n_noise += count
-            continue
-        pts = pts_all[segs.starts[label] : segs.starts[label + 1]]
-        pix = segs.pixels(label)
-        probe = pts[:: max(1, count // 64), :2]
-        inside = in_convex_hull(table.hull, probe, scfg.support_margin)
-        mid = centroid(pts)
-        centroid_in = in_convex_hull(table.hull, mid[None, :2], scfg.support_margin)[0]
-        if inside.mean() < scfg.support_fraction and not centroid_in:
-            n_unsupported += count
-            continue
-        groups = split_footprint(pts, scfg.footprint_cell, min_pixels)
-        if groups.max() == 0:
-            kept.append((pix, pts, mid))
-        else:
-            for g in range(int(groups.max()) + 1):
-                sel = groups == g
-                kept.append((pix[sel], pts[sel], centroid(pts[sel])))
-    t_segment = time.perf_counter() - t
+    grazing = (2.0 * f.stride / f.intr.fx, 2.0 * f.stride / f.intr.fy, max(scfg.max_grazing_tan, 0.0))
+    codes = classify(
+        f.z,
+        f.valid,
+        fu,
+        fv,
+        f.T_base_camera,
+        workspace,
+        f.table,
+        config.support_tolerance,
+        scfg.support_margin,
+        grazing,
+    )
+    if robot_mask is not None and f.pose_source == "camera":  # (H1b) no pose, no table: the robot
+        f.warnings.append(f"{f.where}: no camera pose and no support surface: the robot cannot be placed")
+        robot_mask = None  # would be placed at random: its body is not removed (it becomes obstacles)
+    if robot_mask is not None:
+        flat = codes.reshape(-1)
+        cand = np.flatnonzero((flat == CANDIDATE) | (flat == GRAZING))
+        on_robot = np.asarray(robot_mask(flat_points(f.z, cand, f.intr, f.stride, f.T_base_camera)), bool)
+        flat[cand[on_robot]] = ROBOT
+    elif config.robot_in_view:
+        f.warnings.append(
+            f"{f.where}: the robot may be in view but this frame has no joint positions: "
+            "its body is not filtered out (it becomes obstacles)"
+        )
+    return codes
 
-    # -- fit
-    t = time.perf_counter()
+
+def _fit(
+    f: FrameState, clusters: list[Cluster], config: PerceptionConfig, codes: NDArray[np.uint8]
+) -> tuple[list[PerceivedObstacle], list[float]]:
+    """Superellipsoids around every cluster, in the base frame; its pixels marked OBJECT."""
+    T_base_fit = f.T_base_camera @ f.T_camera_fit
+    T_fit_camera = invert(f.T_camera_fit)
+    cam_in_fit = T_fit_camera[:3, 3]
+    free_cfg = replace(config.fit, extend_to_table=False, hidden_depth=False)
+
+    def free(points: NDArray[np.float64]) -> NDArray[np.bool_]:  # what the camera saw through (carving)
+        return seen_through(points, f.T_camera_fit, f.intr, f.stride, f.z, f.valid, 0.005, 0.01)
+
+    flat_codes = codes.reshape(-1)
     objects: list[PerceivedObstacle] = []
-    obj_pix: dict[int, NDArray[np.intp]] = {}
-    obj_pts: dict[int, NDArray[np.float32]] = {}
-    obj_mid: dict[int, NDArray[np.float64]] = {}
     fit_ms: list[float] = []
-    free = _free_space(z, valid, intr, stride, T_camera_table)
-    for k, (pix, pts, mid) in enumerate(kept, start=1):
-        fit = fit_object(pts, mid[:2] - cam_in_table[:2], config.fit, free)
+    for k, c in enumerate(clusters, start=1):
+        if c.box is not None:
+            part = fit_box(c.box[0], c.box[1], len(c.points), config.fit)
+            fit = ObjectFit([part], part.shape.volume(), part.shape.volume(), 0.0)
+        else:
+            core = flat_codes[c.pixels] == CANDIDATE  # the rest: attached flying pixels and rim
+            pts, loose = (c.points, None) if core.all() else (c.points[core], c.points[~core])
+            if len(pts) == 0:
+                pts, loose = c.points, None
+            if c.standing:
+                fit = fit_object(pts, c.mid[:2] - cam_in_fit[:2], config.fit, free, loose)
+            else:
+                fit = fit_object(pts, None, free_cfg, None, loose)
         fit_ms.append(fit.ms)
-        obj_pix[k] = pix
-        obj_pts[k] = pts
-        obj_mid[k] = transform(T_base_table, mid)
+        flat_codes[c.pixels] = OBJECT
         for p, part in enumerate(fit.parts):
             stats = {
                 "scale": part.scale,
@@ -355,81 +293,68 @@ def perceive_frame(
                 "support": part.support,
                 "margin": config.fit.margin,
             }
-            shape = to_frame(part.shape, T_base_table, validate=False)  # rigid by construction
-            objects.append(PerceivedObstacle(obstacle_id(k, p), "object", shape, k, p, part.points, stats))
-    t_fit = time.perf_counter() - t
+            shape = to_frame(part.shape, T_base_fit, validate=False)  # rigid by construction
+            objects.append(
+                PerceivedObstacle(obstacle_id(k, p), "object", shape, k, p, part.points, stats, c.standing)
+            )
+    return objects, fit_ms
 
-    slab = to_frame(table.slab, T_base_table, validate=False)
-    table_obs = PerceivedObstacle(
-        "table",
-        "table",
-        slab,
-        None,
-        0,
-        table.n_points * area,
-        {"volume": slab.volume(), "planes_found": table.candidates},
+
+def perceive_frame(
+    frame: RGBDFrame,
+    config: PerceptionConfig | None = None,
+    *,
+    prior: Plane | None = None,
+    robot_mask: RobotMask | None = None,
+) -> PerceptionResult:
+    """Perceive one frame: table slab and obstacles in the base frame, with the contract's figures.
+    Object ids are 1, 2, ... in detection order (use :class:`Perceiver` for ids stable across frames).
+
+    ``prior``: a table plane (camera frame) from an earlier frame, tried as a RANSAC hypothesis;
+    ``robot_mask``: the self-filter for this frame's joints (base-frame points -> on the robot)."""
+    config = config or PerceptionConfig()
+    t_start = time.perf_counter()
+    f = _cloud(frame, config)
+    t_cloud = time.perf_counter()
+    _support(f, config, prior)
+    t_table = time.perf_counter()
+    codes = _classes(f, config, robot_mask)
+    opts = ClusterOptions(
+        config.segment, config.fit.small_points, config.fit.rest_height, config.noise_extent
     )
-    n_obj_pts = sum(len(p) for p in obj_pts.values())
-    stats: dict[str, Any] = {
-        "stride": stride,
-        "valid_points": n_valid,
-        "table_points": table.n_points,
-        "table_band": tcfg.inlier_threshold,
-        "above_table_points": len(segs.order),
-        "object_points": n_obj_pts,
-        "noise_points": n_noise,
-        "grazing_points": int(n_grazing),
-        "unsupported_points": n_unsupported,
-        "outside_workspace_points": n_outside,
-        "objects": len(kept),
-        "obstacles": len(objects) + 1,
-        "fit_ms": [round(ms, 3) for ms in fit_ms],  # per object, in detection order
-        "fit_ms_max": max(fit_ms, default=0.0),
-        "fit_ms_mean": float(np.mean(fit_ms)) if fit_ms else 0.0,
-        "table_height": table.plane.offset,
-    }
+    clusters, n_noise, noise_span = components(f, codes, opts)
+    t_segment = time.perf_counter()
+    objects, fit_ms = _fit(f, clusters, config, codes)
+    t_fit = time.perf_counter()
+    counts = count_classes(codes)
+    coverage = Coverage(
+        int(counts[1:].sum()),
+        int(counts[OUTSIDE]),
+        int(counts[SUPPORT]),
+        int(counts[ROBOT]),
+        n_noise,
+        int(counts[SLAB] + counts[OBJECT]),
+        noise_span,
+    )
     timings = {
-        "cloud": t_cloud * 1e3,
-        "table": t_table * 1e3,
-        "segment": t_segment * 1e3,
-        "fit": t_fit * 1e3,
+        "cloud": (t_cloud - t_start) * 1e3,
+        "table": (t_table - t_cloud) * 1e3,
+        "segment": (t_segment - t_table) * 1e3,
+        "fit": (t_fit - t_segment) * 1e3,
         "total": (time.perf_counter() - t_start) * 1e3,
     }
-    return PerceptionResult(
-        frame.index,
-        frame.name,
-        float(frame.stamp),
-        T_base_camera,
-        "given" if given else "table",
-        table_obs,
+    return build_result(
+        frame,
+        f,
+        clusters,
         objects,
-        table.plane,
-        stride,
+        fit_ms,
+        codes,
+        coverage,
         timings,
-        stats,
-        warnings,
-        z,
-        valid,
-        intr,
-        obj_pix,
-        obj_pts,
-        obj_mid,
-        T_base_table,
+        config.table.inlier_threshold,
+        config.support_tolerance,
     )
-
-
-def containment(result: PerceptionResult, margin: float = 0.0) -> float:
-    """Fraction of the observed object points inside (``level <= 1 + margin``) at least one obstacle
-    of their own object; 1.0 when there are no object points."""
-    total = inside = 0
-    for oid, pts in result.object_points().items():
-        ok = np.zeros(len(pts), dtype=bool)
-        for o in result.objects:
-            if o.object_id == oid:
-                ok |= o.shape.contains(pts, margin)
-        total += len(pts)
-        inside += int(ok.sum())
-    return 1.0 if total == 0 else inside / total
 
 
 @dataclass
@@ -450,23 +375,27 @@ class Perceiver:
         self.next_id = 1
         self.plane: Plane | None = None
 
-    def perceive(self, frame: RGBDFrame) -> PerceptionResult:
+    def perceive(self, frame: RGBDFrame, robot_mask: RobotMask | None = None) -> PerceptionResult:
         """Like :func:`perceive_frame`, with tracked ids. A frame that raises leaves the state as it was."""
         t0 = time.perf_counter()
-        result = perceive_frame(frame, self.config, prior=self.plane)
-        self.plane = result.plane
+        result = perceive_frame(frame, self.config, prior=self.plane, robot_mask=robot_mask)
+        if result.plane is not None:
+            self.plane = result.plane
         self._track(result)
         result.timings["track"] = (time.perf_counter() - t0) * 1e3 - result.timings["total"]
         result.timings["total"] += result.timings["track"]
         return result
 
     def _track(self, result: PerceptionResult) -> None:
-        centres = dict(result._object_centres)
-        pairs = sorted(
-            (float(np.linalg.norm(c - tr.center)), oid, k)
-            for oid, c in centres.items()
-            for k, tr in enumerate(self.tracks)
-        )
+        centres = dict(result.object_centres)
+        oids = list(centres)
+        pairs: list[tuple[float, int, int]] = []
+        if oids and self.tracks:
+            a = np.array([centres[o] for o in oids])
+            b = np.array([tr.center for tr in self.tracks])
+            dist = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2))
+            near = np.argwhere(dist <= self.config.track_distance)
+            pairs = sorted((float(dist[i, k]), oids[i], int(k)) for i, k in near)
         mapping: dict[int, int] = {}
         used: set[int] = set()
         for dist, oid, k in pairs:
@@ -503,3 +432,4 @@ def warm_up() -> None:
     T[2, 3] = 0.8
     result = Perceiver().perceive(RGBDFrame(depth, intr, None, T, name="warm-up"))
     containment(result)
+    verify_coverage(result)

@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 from perception.cloud import rays
 from perception.frames import Intrinsics
 
+CELL_POINTS = 3  # points that make a table cell part of a footprint (split_footprint)
+
 
 @dataclass(frozen=True)
 class SegmentConfig:
@@ -241,8 +243,28 @@ class Segments:
 
 
 def segment(mask: NDArray[np.bool_], depth: NDArray[np.float32], config: SegmentConfig) -> Segments:
-    """Label the above-table mask (h, w) by depth-aware connectivity and group pixels per label."""
-    return Segments(*_label(mask, depth, float(config.jump_abs), float(config.jump_rel)))
+    """Label the mask (h, w) by depth-aware connectivity and group pixels per label. A mask
+    covering a small part of the image (the leftovers labelled after the main pass) is labelled
+    on its bounding box only, and its flat indices mapped back."""
+    h, w = mask.shape
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return Segments(
+            np.zeros((h, w), np.int32), np.zeros(1, np.int64), np.zeros(0, np.intp), np.zeros(2, np.intp)
+        )
+    cols = np.flatnonzero(mask.any(axis=0))
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    if (r1 - r0) * (c1 - c0) > 0.5 * h * w:
+        return Segments(*_label(mask, depth, float(config.jump_abs), float(config.jump_rel)))
+    sub = np.ascontiguousarray(mask[r0:r1, c0:c1])
+    labels, counts, order, starts = _label(
+        sub, np.ascontiguousarray(depth[r0:r1, c0:c1]), float(config.jump_abs), float(config.jump_rel)
+    )
+    full = np.zeros((h, w), np.int32)
+    full[r0:r1, c0:c1] = labels
+    sw = c1 - c0
+    order = (order // sw + r0) * w + (order % sw + c0)
+    return Segments(full, counts, order.astype(np.intp), starts)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -270,14 +292,19 @@ def _cells(
     return ci, grid
 
 
-def split_footprint(xy: NDArray[np.floating], cell: float, min_points: int) -> NDArray[np.int32]:
+def split_footprint(
+    xy: NDArray[np.floating], cell: float, min_points: int, core: NDArray[np.bool_] | None = None
+) -> NDArray[np.int32]:
     """Split one component by its footprint on the table: labels (k,) 0.. of the 8-connected
-    groups of ``cell``-sized occupied table cells under the points (k, >= 2; x and y used), table
-    frame, metres.
+    groups of ``cell``-sized table cells occupied by ``CELL_POINTS`` of the ``core`` points (default
+    all) under the points (k, >= 2; x and y used), table frame, metres.
 
     Objects that touch in the image only through perspective (a bowl in front of a drill) stand
-    apart on the table; objects that really touch stay together (the fitter splits them). Groups
-    with fewer than ``min_points`` points join the largest group (no point is dropped)."""
+    apart on the table; objects that really touch stay together (the fitter splits them). The
+    non-core points (flying pixels attached to the component) and stray points do not occupy
+    cells, so they cannot bridge a gap; each takes the group of an occupied cell next to its own,
+    else the largest group.
+    Groups with fewer than ``min_points`` points join the largest group (no point is dropped)."""
     import cv2
 
     if len(xy) == 0:
@@ -285,14 +312,22 @@ def split_footprint(xy: NDArray[np.floating], cell: float, min_points: int) -> N
     flat, grid = _cells(xy, np.float32(cell), 4_000_000)
     if grid.size == 0:  # absurdly spread (noise): leave it whole
         return np.zeros(len(xy), dtype=np.int32)
+    # a cell is occupied by at least CELL_POINTS core points: a stray flying pixel in a gap is not
+    # a surface (every real face projects densely: a face seen edge-on falls into a thin row of cells)
+    sel = flat if core is None else flat[core]
+    grid.reshape(-1)[:] = np.bincount(sel, minlength=grid.size) >= CELL_POINTS
     n, cc = cv2.connectedComponents(grid, connectivity=8)
     if n <= 2:
         return np.zeros(len(xy), dtype=np.int32)
     lab = cc.reshape(-1)[flat] - 1
-    counts = np.bincount(lab, minlength=n - 1)
+    if (lab < 0).any():
+        near = cv2.dilate(cc.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int64)
+        lab = np.where(lab < 0, near.reshape(-1)[flat] - 1, lab)
+    counts = np.bincount(lab[lab >= 0], minlength=n - 1)
     big = counts >= min_points
     if not big.any():
         return np.zeros(len(xy), dtype=np.int32)
     remap = np.cumsum(big) - 1
     remap[~big] = remap[int(np.argmax(counts))]
+    lab = np.where(lab < 0, int(np.argmax(counts)), lab)
     return remap[lab].astype(np.int32)

@@ -66,9 +66,13 @@ class Scene:
     table_thickness: float = 0.04
     floor_z: float | None = -0.75  # None: no floor
     name: str = "scene"
+    # surfaces that are not objects of the ground truth, e.g. the robot arm (perception.synthetic_arm):
+    # (trimesh in the base frame, instance id, colour)
+    extra: list[tuple[Any, int, tuple[int, int, int]]] = field(default_factory=list)
 
 
-def _cyl(r: float, h: float, z0: float, sections: int = 40) -> Any:
+def cylinder(r: float, h: float, z0: float, sections: int = 40) -> Any:
+    """A vertical cylinder mesh of radius ``r`` and height ``h`` from ``z = z0`` (metres)."""
     import trimesh
 
     m = trimesh.creation.cylinder(radius=r, height=h, sections=sections)
@@ -76,7 +80,8 @@ def _cyl(r: float, h: float, z0: float, sections: int = 40) -> Any:
     return m
 
 
-def _box(size: ArrayLike, at: ArrayLike) -> Any:
+def box(size: ArrayLike, at: ArrayLike) -> Any:
+    """A box mesh of ``size`` whose bottom face is centred at ``at`` (metres)."""
     import trimesh
 
     size = np.asarray(size, float)
@@ -87,7 +92,7 @@ def _box(size: ArrayLike, at: ArrayLike) -> Any:
 
 def lamp(at: ArrayLike, name: str = "lamp") -> SceneObject:
     """A desk lamp: base disc, thin pole, and a wide shade on top (the paper's three-ellipsoid object)."""
-    parts = [_cyl(0.07, 0.02, 0.0), _cyl(0.008, 0.28, 0.02, 16), _cyl(0.09, 0.10, 0.30)]
+    parts = [cylinder(0.07, 0.02, 0.0), cylinder(0.008, 0.28, 0.02, 16), cylinder(0.09, 0.10, 0.30)]
     return SceneObject(name, parts, _pose([at[0], at[1], 0.0]), (230, 200, 60))
 
 
@@ -100,12 +105,12 @@ def paper_scene() -> Scene:
     ball.apply_translation([0, 0, 0.06])
     objects = [
         lamp((0.45, 0.15)),
-        SceneObject("box", [_box([0.16, 0.06, 0.24], [0, 0, 0])], _pose([0.33, 0.55, 0], 30), (200, 40, 40)),
-        SceneObject("can", [_cyl(0.04, 0.12, 0.0)], _pose([0.62, 0.45, 0]), (60, 90, 200)),
+        SceneObject("box", [box([0.16, 0.06, 0.24], [0, 0, 0])], _pose([0.33, 0.55, 0], 30), (200, 40, 40)),
+        SceneObject("can", [cylinder(0.04, 0.12, 0.0)], _pose([0.62, 0.45, 0]), (60, 90, 200)),
         SceneObject("ball", [ball], _pose([0.22, -0.12, 0]), (60, 180, 80)),
         SceneObject(
             "l_block",
-            [_box([0.20, 0.06, 0.08], [0, 0, 0]), _box([0.06, 0.12, 0.08], [0.07, 0.09, 0])],
+            [box([0.20, 0.06, 0.08], [0, 0, 0]), box([0.06, 0.12, 0.08], [0.07, 0.09, 0])],
             _pose([0.64, -0.2, 0], -20),
             (150, 80, 170),
         ),
@@ -118,13 +123,13 @@ def touching_scene() -> Scene:
     objects = [
         SceneObject(
             "pair",
-            [_box([0.12, 0.10, 0.20], [-0.06, 0, 0]), _box([0.12, 0.10, 0.06], [0.06, 0, 0])],
+            [box([0.12, 0.10, 0.20], [-0.06, 0, 0]), box([0.12, 0.10, 0.06], [0.06, 0, 0])],
             _pose([0.45, 0.25, 0], 10),
             (200, 120, 40),
         ),
         SceneObject(
             "can_box",
-            [_cyl(0.035, 0.15, 0.0), _box([0.10, 0.08, 0.05], [0.085, 0, 0])],
+            [cylinder(0.035, 0.15, 0.0), box([0.10, 0.08, 0.05], [0.085, 0, 0])],
             _pose([0.45, -0.15, 0], -30),
             (40, 160, 160),
         ),
@@ -182,15 +187,14 @@ def _scene_meshes(scene: Scene) -> list[tuple[Any, int, tuple[int, int, int]]]:
     meshes = []
     cx, cy = scene.table_center
     sx, sy = scene.table_size
-    meshes.append(
-        (_box([sx, sy, scene.table_thickness], [cx, cy, -scene.table_thickness]), 1, (170, 120, 70))
-    )
+    meshes.append((box([sx, sy, scene.table_thickness], [cx, cy, -scene.table_thickness]), 1, (170, 120, 70)))
     if scene.floor_z is not None:
-        meshes.append((_box([8.0, 8.0, 0.01], [cx, cy, scene.floor_z - 0.01]), 0, (90, 90, 100)))
+        meshes.append((box([8.0, 8.0, 0.01], [cx, cy, scene.floor_z - 0.01]), 0, (90, 90, 100)))
     for k, obj in enumerate(scene.objects):
         m = obj.mesh()
         m.apply_transform(obj.T_base_object)
         meshes.append((m, 2 + k, obj.color))
+    meshes.extend(scene.extra)
     return meshes
 
 

@@ -1,12 +1,13 @@
 """The support plane (table) and its m = 2 slab.
 
 The table is found by RANSAC on a sparse sample of the organised cloud (camera frame), restricted to
-planes whose normal is near the expected up direction. Several such planes can exist (the floor is
-often the largest, a chair seat may lie just beside the table); the table is the *highest* one with
-enough support (a quarter of the best plane's), i.e. the one closest to the camera along its normal:
-the floor supports the table, the table supports the objects; a small tilted chair seat does not
-have the support to win. The table region is then the largest connected patch of inlier
-pixels, which keeps a coplanar chair seat next to the table out of the table's extent.
+planes whose normal is near the expected up direction: the base z axis when the camera pose is
+given, else any plane facing the camera (a top-down or a rolled camera has no preferred image
+direction). Several such planes can exist (the floor, a chair seat, the tops of clutter, a wall
+seen from a rolled camera); :mod:`perception.support` judges each on the sample (is it opaque,
+does anything stand on it) and picks the support, or says why none can be trusted. The table
+region is then the largest connected patch of inlier pixels, which keeps a coplanar chair seat
+next to the table out of the table's extent.
 
 The table frame: z along the table normal pointing up (towards the camera side), origin on the
 table where the optical axis meets it (or under the camera if the axis misses it), x along the
@@ -27,6 +28,7 @@ from perception.cloud import pixel_points, rays, sample_points
 from perception.errors import FrameError
 from perception.frames import Intrinsics
 from perception.geometry import convex_hull, min_area_angle, oriented_box, rot_z
+from perception.support import Choice, SupportConfig, choose, judge
 
 
 @dataclass(frozen=True)
@@ -63,18 +65,19 @@ class TableConfig:
     region_stride: int = 2  # the table region (connected components) on every 2nd pixel
     hypotheses: int = 128
     inlier_threshold: float = 0.01  # m, plane inlier band (RANSAC and table region)
-    up_tolerance_deg: float = 45.0  # normal within this of the expected up (pose unknown)
-    up_tolerance_given_deg: float = 25.0  # ... when the camera pose is given
-    camera_tilt_deg: float = 50.0  # expected angle between the reversed optical axis and up (pose unknown)
+    up_tolerance_deg: float = (
+        80.0  # pose unknown: any plane facing the camera within this of the optical axis
+    )
+    up_tolerance_given_deg: float = 25.0  # pose given: normal within this of the base z axis
     min_support: float = 0.05  # a plane needs this fraction of the valid sample points
-    relative_support: float = 0.25  # ... and this fraction of the best plane's support to be the table
-    max_planes: int = 3
+    max_planes: int = 5
     merge_distance: float = 0.03  # m, parallel candidates closer than this are the same plane
     slab_c: float = 0.1  # m, slab half thickness (paper: c = 0.1, centre 0.1 m below the surface)
     slab_flatness: float = 0.005  # m, the slab's top stays within this of the plane over the visible table
     extent: str = "visible"  # "visible" (cover the visible table) or "paper" (a = b = 3 m)
     paper_semi_axis: float = 3.0
     seed: int = 0
+    support: SupportConfig = SupportConfig()  # which candidate is the support, and is it trusted
 
 
 @dataclass
@@ -88,15 +91,18 @@ class Table:
     slab: Superellipsoid  # table frame
     n_points: int
     candidates: int  # how many up-facing planes were found
+    rect: tuple[
+        float, float, float, float, float
+    ]  # visible rectangle: centre x, y, yaw (rad), half x, y (table frame)
+    choice: Choice  # trusted or not, and why not (perception.support)
 
 
-def expected_up(T_base_camera: NDArray[np.float64] | None, tilt_deg: float) -> NDArray[np.float64]:
-    """Expected table normal in the camera frame: the base z axis if the pose is known, else a
-    camera looking down at ``tilt_deg`` from the normal (image up = -y, towards the camera = -z)."""
+def expected_up(T_base_camera: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """Expected table normal in the camera frame: the base z axis if the pose is known, else the
+    reversed optical axis (any plane facing the camera is then a candidate, whatever the roll)."""
     if T_base_camera is not None:
         return np.asarray(T_base_camera, float)[2, :3].copy()  # row 2 of R_bc = base z in camera frame
-    t = math.radians(tilt_deg)
-    return np.array([0.0, -math.sin(t), -math.cos(t)])
+    return np.array([0.0, 0.0, -1.0])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -285,6 +291,18 @@ def table_frame(plane: Plane) -> NDArray[np.float64]:
     return T
 
 
+def visible_rect(hull_xy: NDArray[np.float64]) -> tuple[float, float, float, float, float]:
+    """The minimum-area rectangle around the table's hull (table frame): centre x, y, yaw (rad),
+    half extents x, y (at least 5 cm)."""
+    if len(hull_xy) < 3:
+        centre = hull_xy.mean(axis=0) if len(hull_xy) else np.zeros(2)
+        return float(centre[0]), float(centre[1]), 0.0, 0.05, 0.05
+    angle = min_area_angle(hull_xy)
+    centre, half = oriented_box(hull_xy, angle)
+    half = np.maximum(half, 0.05)
+    return float(centre[0]), float(centre[1]), float(angle), float(half[0]), float(half[1])
+
+
 def table_slab(hull_xy: NDArray[np.float64], config: TableConfig) -> Superellipsoid:
     """The m = 2 slab (table frame): top surface on the plane, centre ``c`` below it.
 
@@ -292,17 +310,53 @@ def table_slab(hull_xy: NDArray[np.float64], config: TableConfig) -> Superellips
     ``s = (2 / (1 - (1 - flatness/c)^4))^(1/4)``, the factor that keeps the rounded top of an m = 2
     shape within ``flatness`` of the plane out to the rectangle's corners."""
     c = config.slab_c
+    cx, cy, angle, hx, hy = visible_rect(hull_xy)
     if config.extent == "paper" or len(hull_xy) < 3:
-        centre = hull_xy.mean(axis=0) if len(hull_xy) else np.zeros(2)
         a = config.paper_semi_axis
-        return Superellipsoid(np.array([centre[0], centre[1], -c]), np.array([a, a, c]), 2.0)
-    angle = min_area_angle(hull_xy)
-    centre, half = oriented_box(hull_xy, angle)
+        return Superellipsoid(np.array([cx, cy, -c]), np.array([a, a, c]), 2.0)
     s = (2.0 / (1.0 - (1.0 - config.slab_flatness / c) ** 4)) ** 0.25
-    half = np.maximum(half, 0.05) * s
-    return Superellipsoid(
-        np.array([centre[0], centre[1], -c]), np.array([half[0], half[1], c]), 2.0, rot_z(angle)
+    return Superellipsoid(np.array([cx, cy, -c]), np.array([hx * s, hy * s, c]), 2.0, rot_z(angle))
+
+
+def refine_on_sample(sample: NDArray[np.float32], plane: Plane, band: float, iterations: int = 2) -> Plane:
+    """Least-squares plane through the sample points (k, 3) within ``band`` of ``plane`` (a RANSAC
+    hypothesis from three points is tilted by their noise), keeping the orientation."""
+    pts = np.asarray(sample, dtype=np.float64)
+    for _ in range(iterations):
+        inl = pts[np.abs(pts @ plane.normal + plane.offset) < band]
+        if len(inl) < 3:
+            break
+        mid = inl.mean(axis=0)
+        n = np.linalg.eigh(np.cov((inl - mid).T))[1][:, 0]
+        if n @ plane.normal < 0:
+            n = -n
+        plane = Plane(n, float(-n @ mid))
+    return plane
+
+
+def candidate_planes(
+    sample: NDArray[np.float32],
+    T_base_camera: NDArray[np.float64] | None,
+    config: TableConfig,
+    prior: Plane | None,
+) -> list[Plane]:
+    """The distinct up-facing planes of the sample, best supported first, each refined on it."""
+    up = expected_up(T_base_camera)
+    tol = config.up_tolerance_given_deg if T_base_camera is not None else config.up_tolerance_deg
+    rng = np.random.default_rng(config.seed)
+    min_count = max(30, int(config.min_support * len(sample)))
+    planes = ransac_planes(
+        sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, prior
     )
+    merged: list[Plane] = []  # near-duplicates of one plane: the best-supported wins
+    for plane, _ in planes:
+        plane = refine_on_sample(sample, plane, config.inlier_threshold)
+        if not any(
+            abs(plane.offset - q.offset) < config.merge_distance and plane.normal @ q.normal > 0.99
+            for q in merged
+        ):
+            merged.append(plane)
+    return merged
 
 
 def find_table(
@@ -318,35 +372,27 @@ def find_table(
     a camera with intrinsics ``intr``) with mask ``valid``; planes in the camera frame.
 
     ``prior`` (last frame's plane) is tried as one more hypothesis. Raises :class:`FrameError` when no
-    up-facing plane has enough support."""
+    up-facing plane has enough support; ``Table.choice.trusted`` is False (with the reason) when
+    the chosen plane cannot be trusted as the support (:mod:`perception.support`). (One pass
+    through candidates, choice, refinement, region and slab: kept together, a little over 60 lines.)"""
     import cv2
 
     sample = sample_points(z, valid, intr, stride, config.sample_stride)
-    up = expected_up(T_base_camera, config.camera_tilt_deg)
-    tol = config.up_tolerance_given_deg if T_base_camera is not None else config.up_tolerance_deg
-    rng = np.random.default_rng(config.seed)
-    min_count = max(30, int(config.min_support * len(sample)))
-    planes = ransac_planes(
-        sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, prior
+    merged = candidate_planes(sample, T_base_camera, config, prior)
+    choice = choose(
+        judge(sample, [(p.normal, p.offset) for p in merged], config.support),
+        T_base_camera is not None,
+        config.support,
     )
-    if not planes:
+    if choice.index is None:
+        tol = config.up_tolerance_given_deg if T_base_camera is not None else config.up_tolerance_deg
         raise FrameError(
             f"no table in view: no plane within {tol:g} deg of the expected up direction has "
             f"{config.min_support:.0%} of the {len(sample)} sampled points"
         )
-    # merge near-duplicates of one plane (the best-supported wins), then take the highest
-    merged: list[tuple[Plane, int]] = []
-    for plane, count in planes:
-        if not any(
-            abs(plane.offset - q.offset) < config.merge_distance and plane.normal @ q.normal > 0.99
-            for q, _ in merged
-        ):
-            merged.append((plane, count))
-    best_count = merged[0][1]
-    plane = min(
-        (pc for pc in merged if pc[1] >= config.relative_support * best_count), key=lambda pc: pc[0].offset
-    )[0]
-    plane = refine_plane(z, valid, intr, stride, config.refine_stride, plane, config.inlier_threshold)
+    plane = refine_plane(
+        z, valid, intr, stride, config.refine_stride, merged[choice.index], config.inlier_threshold
+    )
 
     g = config.region_stride
     fu, fv = rays(intr, stride)
@@ -368,5 +414,13 @@ def find_table(
     xy = (pts - T_ct[:3, 3]) @ T_ct[:3, :2]
     hull = convex_hull(xy)
     return Table(
-        plane, T_ct, region, hull, table_slab(hull, config), int(areas[biggest]) * g * g, len(merged)
+        plane,
+        T_ct,
+        region,
+        hull,
+        table_slab(hull, config),
+        int(areas[biggest]) * g * g,
+        len(merged),
+        visible_rect(hull),
+        choice,
     )

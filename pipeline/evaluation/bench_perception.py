@@ -30,8 +30,10 @@ from ppc_data import data_path
 
 SYNTHETIC = data_path("datasets", "synthetic-paper")
 REAL = data_path("datasets", "uois-tabletop")
+SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"  # ../shared/data beside the repo
 STAGES = ("cloud", "table", "segment", "fit", "track", "total")
-GOAL_FRAME_MS = 33.0  # >= 30 frames per second, cloud to fitted obstacles
+GOAL_FRAME_MS = 33.0  # >= 30 frames per second, cloud to fitted obstacles (1280x720)
+GOAL_VGA_MS = 25.0  # at 640x480 and below
 GOAL_OBJECT_MS = 5.0
 
 
@@ -98,6 +100,8 @@ class Run:
         default_factory=list
     )  # first pass: frame, result, containment
     load: str = ""
+    coverage: list[Any] = field(default_factory=list)  # first pass: verified Coverage per frame
+    read_ms: list[float] = field(default_factory=list)  # reading each frame from the dataset, once
 
     def median(self, stage: str) -> float:
         return statistics.median(self.stages[stage])
@@ -110,12 +114,17 @@ class Run:
 def run(name: str, root: Path, args: argparse.Namespace, config: Any) -> Run:
     """Perceive every frame of ``root`` ``args.repeat`` times (or for ``args.seconds``)."""
     from perception.frames import open_dataset
-    from perception.perceive import Perceiver, containment
+    from perception.perceive import Perceiver, containment, verify_coverage
 
-    frames = list(open_dataset(root).frames(limit=args.frames))
+    dataset = open_dataset(root)
+    frames = list(dataset.frames(limit=args.frames))
     if not frames:
         raise SystemExit(f"pipeline.evaluation.bench_perception: {root}: no readable frames")
     out = Run(name, root, frames, load=load())
+    for frame in frames:  # the reader's own cost: fetch and decode one stored frame (a bag's: issue 13)
+        t0 = time.perf_counter()
+        dataset.read(frame.index)
+        out.read_ms.append((time.perf_counter() - t0) * 1e3)
     deadline = None if args.seconds is None else time.perf_counter() + float(args.seconds)
     while True:
         perceiver = Perceiver(config)
@@ -127,8 +136,9 @@ def run(name: str, root: Path, args: argparse.Namespace, config: Any) -> Run:
                 out.stages[s].append(r.timings.get(s, 0.0))
             for k, ms in enumerate(r.stats["fit_ms"]):
                 out.fit.setdefault((frame.index, k), []).append(ms)
-            if out.passes == 0:
-                out.results.append((frame, r, containment(r)))  # outside the timed call
+            if out.passes == 0:  # outside the timed call
+                out.results.append((frame, r, containment(r)))
+                out.coverage.append(verify_coverage(r))
         out.passes += 1
         if deadline is None and out.passes >= max(1, args.repeat):
             break
@@ -146,7 +156,12 @@ def report(r: Run, stride: int) -> None:
     for s in STAGES:
         print(f"   {s:<9} {r.median(s):>12.2f} {min(r.stages[s]):>9.2f}")
     print(f"   cpu       {statistics.median(r.cpu):>12.2f} {min(r.cpu):>9.2f}   (process CPU time per frame)")
+    if r.read_ms:
+        print(
+            f"   read      {statistics.median(r.read_ms):>12.2f} {min(r.read_ms):>9.2f}   (reading one frame)"
+        )
     med = r.median("total")
+    goal = GOAL_FRAME_MS if w * h > 640 * 480 else GOAL_VGA_MS
     print(
         f"   -> {1000.0 / med:.1f} frames/s (median), {1000.0 / min(r.stages['total']):.1f} frames/s (best)"
     )
@@ -163,9 +178,16 @@ def report(r: Run, stride: int) -> None:
     print(
         f"   objects per frame {counts}, superellipsoids {parts}; observed points inside their obstacles: min {min(inside):.4%}"
     )
+    covs = r.coverage
+    print(
+        "   safety contract per frame (verified): coverage "
+        + ", ".join(f"{c.coverage:.2%}" for c in covs)
+        + f"; workspace points {[c.workspace for c in covs]}, support {[c.support for c in covs]}, "
+        f"noise {[c.noise for c in covs]}; support trusted {[res.table is not None for _, res, _ in r.results]}"
+    )
     worst = max(per_object, default=0.0)
     print(
-        f"   goal <= {GOAL_FRAME_MS:g} ms per frame: {'met' if med <= GOAL_FRAME_MS else 'NOT met'} (median {med:.1f} ms); "
+        f"   goal <= {goal:g} ms per frame: {'met' if med <= goal else 'NOT met'} (median {med:.1f} ms); "
         f"fit <= {GOAL_OBJECT_MS:g} ms per object: {'met' if worst <= GOAL_OBJECT_MS else 'NOT met'} (worst object {worst:.2f} ms)"
     )
 
@@ -181,7 +203,9 @@ def quality(r: Run) -> None:
         "   ground truth (per frame): found/present, tightness (fitted/true volume), surface inside per object"
     )
     for frame, res, _ in r.results:
-        inst = cv2.imread(str(r.root / "instances" / f"{frame.name}.png"), cv2.IMREAD_UNCHANGED)
+        inst = np.asarray(
+            cv2.imread(str(r.root / "instances" / f"{frame.name}.png"), cv2.IMREAD_UNCHANGED), np.uint8
+        )
         ev = evaluate(res, gt, inst)
         per = ", ".join(f"{o['name']} {o['surface_inside']:.1%}" for o in ev["objects"])
         print(
@@ -193,14 +217,14 @@ def quality(r: Run) -> None:
 def above_table(frame: Any, config: Any) -> tuple[Any, Any]:
     """The segmentation stage's input of a frame: the above-table mask (grid) and the grid depth."""
     from perception.cloud import grid_depth, valid_mask
-    from perception.perceive import _check_frame
+    from perception.perceive import check_frame
     from perception.segment import object_mask
     from perception.table import find_table
 
     intr, stride, scfg = frame.intrinsics, config.stride, config.segment
     z = grid_depth(frame.depth, stride)
     valid = valid_mask(z, config.min_depth, config.max_depth)
-    table = find_table(z, valid, intr, stride, _check_frame(frame), config.table)
+    table = find_table(z, valid, intr, stride, check_frame(frame), config.table)
     mask, _ = object_mask(z, valid, intr, stride, table.plane.normal, table.plane.offset, scfg)
     return mask, z
 
@@ -260,6 +284,10 @@ def main(argv: list[str] | argparse.Namespace | None = None) -> int:
         targets = [("synthetic paper scene", synthetic)]
         if Path(args.real).exists():
             targets.append(("real frames", Path(args.real)))
+        if SHARED.is_dir():  # the shared real frames (not bundled): every kind, 516x386 to 1280x720
+            targets += [
+                (f"real frames ({d.name})", d) for d in sorted(SHARED.iterdir()) if (d / "depth").is_dir()
+            ]
     try:
         for name, root in targets:
             r = run(name, root, args, config)

@@ -27,7 +27,9 @@ def test_perceive_json_out_rerun_and_a_bad_frame(paper_dir: Path, tmp_path: Path
     shutil.copy(data / "depth" / "000000.png", data / "depth" / "000002.png")
     out, rrd = tmp_path / "out", tmp_path / "run.rrd"
     proc = _ppc(str(data), "--json", "--out", str(out), "--rerun", str(rrd))
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, (
+        proc.stderr
+    )  # issue 10: a skipped frame exits 1 (0 only when all are perceived)
     lines = [json.loads(x) for x in proc.stdout.splitlines()]
     assert [x["frame"] for x in lines] == [0, 2]
     assert "depth/000001.png" in proc.stderr and "truncated" in proc.stderr
@@ -37,7 +39,8 @@ def test_perceive_json_out_rerun_and_a_bad_frame(paper_dir: Path, tmp_path: Path
     assert obstacles[0]["id"] == "table" and obstacles[0]["m"] == 2.0
     assert {o["label"] for o in obstacles[1:]} == {"object"}
     assert {o["id"] for o in obstacles} == {o["id"] for o in lines[1]["obstacles"]}  # same scene, same ids
-    assert first["stats"]["observed_inside"] == 1.0
+    assert first["stats"]["object_points_inside"] == 1.0  # was observed_inside
+    assert first["coverage"]["coverage"] == 1.0 and first["coverage"]["uncovered"] == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frames_perceived"] == 2 and summary["frames_skipped"] == 1
     assert (out / "overlay" / "000000.png").stat().st_size > 10_000 and (

@@ -11,14 +11,14 @@ import pytest
 
 from perception.errors import FrameError
 from perception.frames import RGBDFrame, open_dataset
-from perception.perceive import Perceiver, PerceptionConfig, containment, perceive_frame
+from perception.perceive import Perceiver, PerceptionConfig, containment, perceive_frame, verify_coverage
 from perception.synthetic import evaluate, load_ground_truth
 
 UOIS = Path(__file__).resolve().parents[2] / "data" / "datasets" / "uois-tabletop"
 
 
 def _instances(root: Path, name: str) -> np.ndarray:
-    return cv2.imread(str(root / "instances" / f"{name}.png"), cv2.IMREAD_UNCHANGED)
+    return np.asarray(cv2.imread(str(root / "instances" / f"{name}.png"), cv2.IMREAD_UNCHANGED))
 
 
 def test_paper_scene_against_ground_truth(paper_dir: Path) -> None:
@@ -36,6 +36,7 @@ def test_paper_scene_against_ground_truth(paper_dir: Path) -> None:
         lamp = next(o for o in ev["objects"] if o["name"] == "lamp")
         assert lamp["surface_inside"] > 0.8
         assert r.pose_source == "given"
+        assert r.table is not None
         assert r.table.label == "table" and r.table.shape.exponent == 2.0
         assert abs(r.table.shape.center[2] + 0.1) < 0.01  # slab centre 0.1 m below the table top (z = 0)
         ids.append(sorted(o.id for o in r.objects))
@@ -75,12 +76,14 @@ def test_without_pose_the_base_frame_is_on_the_table(paper_nopose_dir: Path) -> 
 
 def test_floor_is_larger_but_the_table_is_chosen() -> None:
     r = perceive_frame(open_dataset(UOIS).read(4))  # a coffee table on a carpet
+    assert r.plane is not None
     assert 0.35 < r.plane.offset < 0.6  # camera height above the table, not the floor (~1 m)
     assert len(r.object_ids) >= 3
 
 
 def test_chair_seat_beside_the_table_is_not_the_table() -> None:
     r = perceive_frame(open_dataset(UOIS).read(3))
+    assert r.plane is not None
     assert r.plane.offset > 0.35  # the seat's plane is ~8 cm higher (offset ~0.30)
     assert len(r.object_ids) >= 4
 
@@ -90,7 +93,11 @@ def test_real_frames_are_fully_covered() -> None:
     for frame in open_dataset(UOIS).frames():
         r = perceiver.perceive(frame)
         assert containment(r) == 1.0
-        assert 3 <= len(r.object_ids) <= 16
+        # every workspace point is now an obstacle (floor, chair, walls: non-standing objects);
+        # the objects standing on the table are counted as before
+        standing = {o.object_id for o in r.objects if o.standing}
+        assert 3 <= len(standing) <= 16
+        assert verify_coverage(r).coverage == 1.0
         d = r.to_dict()
         assert d["obstacles"][0]["id"] == "table"
         for o in d["obstacles"]:
@@ -114,14 +121,18 @@ def test_all_zero_and_nan_depth(real0: RGBDFrame) -> None:
 
 
 def test_no_table_in_view(real0: RGBDFrame) -> None:
-    # walls: a plane facing the camera, and one seen obliquely from the side; nothing could stand on them
+    # walls: a plane facing the camera, and one seen obliquely from the side; nothing could stand on
+    # them. Issue 10: not an error any more but a warning and the safe fallback (every point an obstacle)
     intr = real0.intrinsics
     u = (np.arange(intr.width) - intr.cx) / intr.fx
     n = np.array([-0.7, 0.0, -0.7]) / np.hypot(0.7, 0.7)
     side = np.broadcast_to(1.0 / -(n[0] * u + n[2]), real0.depth.shape)
     for wall in (np.full_like(real0.depth, 1.2), side):
-        with pytest.raises(FrameError, match="no table in view"):
-            perceive_frame(_frame(wall, real0))
+        r = perceive_frame(_frame(wall, real0))
+        assert r.table is None and r.pose_source == "camera"
+        assert any("no support surface can be trusted" in w for w in r.warnings)
+        cov = verify_coverage(r)
+        assert cov.coverage == 1.0 and cov.support == 0 and cov.covered > 0.99 * cov.workspace
 
 
 def test_empty_table(paper_dir: Path) -> None:
@@ -131,7 +142,7 @@ def test_empty_table(paper_dir: Path) -> None:
     depth = frame.depth.copy()
     depth[labels > 0] = 0.0  # remove every object reading
     r2 = perceive_frame(replace(frame, depth=depth))
-    assert r2.objects == [] and r2.table.label == "table"
+    assert r2.objects == [] and r2.table is not None and r2.table.label == "table"
 
 
 def test_huge_frame_is_decimated_with_a_warning(real0: RGBDFrame) -> None:
@@ -175,6 +186,7 @@ def test_margin_is_respected(paper_dir: Path) -> None:
 
 def test_a_pose_that_is_not_rigid_is_a_clear_error(paper_dir: Path) -> None:
     frame = open_dataset(paper_dir).read(0)
+    assert frame.T_base_camera is not None
     skewed = frame.T_base_camera.copy()
     skewed[:3, 0] *= 1.1  # a stretched axis
     with pytest.raises(FrameError, match="T_base_camera is not a rigid transform"):

@@ -1,0 +1,241 @@
+"""The safety contract's bookkeeping: the workspace box, each depth point's class, the coverage.
+
+**Contract** (docs/perception.md): every valid depth point inside the workspace (a box in the
+robot base frame) that is not on the support surface (within ``support_tolerance`` of its plane,
+over its visible rectangle grown by ``support_margin``) and not on the robot's body lies inside an
+obstacle; the only other points left out are isolated noise (a depth-connected component of fewer
+than ``noise_pixels`` pixels spanning at most ``noise_extent``), counted.
+
+:func:`classify` gives every processing-grid pixel one class in one pass (a numba kernel: the
+point is built from its depth and ray, moved to the base and the table frame, and tested):
+
+    INVALID   no depth reading in range
+    OUTSIDE   outside the workspace box
+    SUPPORT   on the support surface (exempt by the contract)
+    BAND      on the support surface but more than BAND_LOW above its plane: exempt too, unless it
+              touches an object (the bottom rim of every object), which then takes it in
+    SLAB      below the surface and inside the table slab (covered by the table obstacle)
+    CANDIDATE everything else: must end inside an object obstacle
+    GRAZING   a candidate seen nearly edge-on (a "flying pixel"): segmented on its own
+
+The later stages mark ROBOT (self-filter), NOISE and OBJECT (fitted, covered by construction).
+:class:`Coverage` holds the counts reported per frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from motion.validation import number
+from perception.errors import ConfigError
+
+INVALID, OUTSIDE, SUPPORT, SLAB, CANDIDATE, GRAZING, ROBOT, NOISE, OBJECT, BAND = range(10)
+BAND_LOW = 0.004  # m: support points higher than this above the plane are BAND (see classify)
+
+REACH = 0.9  # m: the LWR4+ reaches 0.878 m (0.4 + 0.39 + 0.078 + 0.01) from its shoulder ...
+SHOULDER = 0.31  # ... which is this high above its base
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """An axis-aligned box in the robot base frame (metres): ``lo`` <= p <= ``hi``."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for k in range(3):
+            lo = number(f"workspace.lo[{k}]", self.lo[k], ConfigError)
+            hi = number(f"workspace.hi[{k}]", self.hi[k], ConfigError)
+            if not hi > lo:
+                raise ConfigError(f"workspace: max {hi:g} must exceed min {lo:g} on axis {'xyz'[k]}")
+
+    @classmethod
+    def reach(cls, reach: float = REACH, shoulder: float = SHOULDER) -> Workspace:
+        """The box around the arm's reach about its base at the origin (the default)."""
+        return cls((-reach, -reach, shoulder - reach), (reach, reach, shoulder + reach))
+
+    @classmethod
+    def everything(cls) -> Workspace:
+        """Every point the camera sees (the fallback without a pose or a table)."""
+        big = 1e6
+        return cls((-big, -big, -big), (big, big, big))
+
+    def to_list(self) -> list[float]:
+        return [*self.lo, *self.hi]
+
+
+@numba.njit(cache=True, nogil=True)
+def _classify(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    T_bc: NDArray[np.float64],
+    box: NDArray[np.float64],
+    has_table: bool,
+    T_tc: NDArray[np.float64],
+    tol: float,
+    band: float,
+    rect: NDArray[np.float64],
+    slab: NDArray[np.float64],
+    foot_u: float,
+    foot_v: float,
+    max_tan: float,
+) -> NDArray[np.uint8]:
+    """Kernel of :func:`classify` (numba, one pass over the pixels: long by design). ``rect``:
+    centre x, y, cos, sin of the yaw, half x, y (grown);
+    ``slab``: centre x, y, z, cos, sin of its yaw, semi-axes a, b, c (m = 2), table frame."""
+    h, w = z.shape
+    out = np.zeros((h, w), dtype=np.uint8)
+    for i in range(h):
+        for j in range(w):
+            if not valid[i, j]:
+                continue
+            d = np.float64(z[i, j])
+            x, y = d * fu[j], d * fv[i]
+            inside = True
+            for r in range(3):
+                b = T_bc[r, 0] * x + T_bc[r, 1] * y + T_bc[r, 2] * d + T_bc[r, 3]
+                if b < box[r] or b > box[3 + r]:
+                    inside = False
+            if not inside:
+                out[i, j] = 1  # OUTSIDE
+                continue
+            code = 4  # CANDIDATE
+            if has_table:
+                tx = T_tc[0, 0] * x + T_tc[0, 1] * y + T_tc[0, 2] * d + T_tc[0, 3]
+                ty = T_tc[1, 0] * x + T_tc[1, 1] * y + T_tc[1, 2] * d + T_tc[1, 3]
+                tz = T_tc[2, 0] * x + T_tc[2, 1] * y + T_tc[2, 2] * d + T_tc[2, 3]
+                dx, dy = tx - rect[0], ty - rect[1]
+                u = dx * rect[2] + dy * rect[3]
+                v = -dx * rect[3] + dy * rect[2]
+                if abs(tz) <= tol and abs(u) <= rect[4] and abs(v) <= rect[5]:
+                    code = 9 if tz > band else 2  # BAND or SUPPORT
+                elif tz < -tol:
+                    dx, dy = tx - slab[0], ty - slab[1]
+                    qa = (dx * slab[3] + dy * slab[4]) / slab[5]
+                    qb = (-dx * slab[4] + dy * slab[3]) / slab[6]
+                    qc = (tz - slab[2]) / slab[7]
+                    qa, qb, qc = qa * qa, qb * qb, qc * qc
+                    if qa * qa + qb * qb + qc * qc <= 1.0 - 1e-6:  # margin: float32 depths, later checks
+                        code = 3  # SLAB
+            if code == 4 and max_tan > 0:
+                zc = z[i, j]
+                if (
+                    0 < j < w - 1
+                    and valid[i, j - 1]
+                    and valid[i, j + 1]
+                    and abs(z[i, j + 1] - z[i, j - 1]) > max_tan * (zc * foot_u)
+                ) or (
+                    0 < i < h - 1
+                    and valid[i - 1, j]
+                    and valid[i + 1, j]
+                    and abs(z[i + 1, j] - z[i - 1, j]) > max_tan * (zc * foot_v)
+                ):
+                    code = 5  # GRAZING
+            out[i, j] = code
+    return out
+
+
+def classify(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    T_base_camera: NDArray[np.float64],
+    workspace: Workspace,
+    table: Any | None,
+    tolerance: float,
+    margin: float,
+    grazing: tuple[float, float, float],
+) -> NDArray[np.uint8]:
+    """Class (h, w) uint8 of every grid pixel (see the module docstring). ``table``: a
+    :class:`perception.table.Table` (None: no support, every workspace point is a candidate);
+    ``grazing``: (foot_u, foot_v, max_tan) of the edge-on test (:func:`perception.segment.object_mask`)."""
+    box = np.array([*workspace.lo, *workspace.hi], dtype=np.float64)
+    T_tc = np.eye(4)
+    rect = np.zeros(6)
+    slab = np.ones(8)
+    if table is not None:
+        T_tc = np.linalg.inv(table.T_camera_table)
+        cx, cy, yaw, hx, hy = table.rect
+        rect = np.array([cx, cy, np.cos(yaw), np.sin(yaw), hx + margin, hy + margin])
+        s = table.slab
+        slab = np.array([*s.center, s.rotation[0, 0], s.rotation[1, 0], *s.semi_axes])
+    return _classify(
+        z,
+        valid,
+        fu,
+        fv,
+        np.ascontiguousarray(T_base_camera, dtype=np.float64),
+        box,
+        table is not None,
+        np.ascontiguousarray(T_tc),
+        float(tolerance),
+        BAND_LOW,
+        rect,
+        slab,
+        float(grazing[0]),
+        float(grazing[1]),
+        float(grazing[2]),
+    )
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """Per-frame figures of the contract, in processing-grid points (every stride-th pixel)."""
+
+    valid: int
+    outside: int
+    support: int
+    robot: int
+    noise: int
+    covered: int  # inside an obstacle (the table slab or an object's)
+    noise_max_extent: float = 0.0  # m, the largest noise component's bounding-box diagonal
+
+    @property
+    def workspace(self) -> int:
+        return self.valid - self.outside
+
+    @property
+    def required(self) -> int:
+        """Workspace points the contract requires inside an obstacle."""
+        return self.workspace - self.support - self.robot - self.noise
+
+    @property
+    def coverage(self) -> float:
+        return 1.0 if self.required <= 0 else self.covered / self.required
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "workspace_points": self.workspace,
+            "covered": self.covered,
+            "excluded": {
+                "outside": self.outside,
+                "support": self.support,
+                "robot": self.robot,
+                "noise": self.noise,
+            },
+            "uncovered": self.required - self.covered,
+            "coverage": round(self.coverage, 6),
+            "noise_max_extent": round(self.noise_max_extent, 4),
+        }
+
+
+@numba.njit(cache=True, nogil=True)
+def _count(codes: NDArray[np.uint8]) -> NDArray[np.int64]:
+    out = np.zeros(256, dtype=np.int64)
+    for c in codes:
+        out[c] += 1
+    return out[:10]
+
+
+def count_classes(codes: NDArray[np.uint8]) -> NDArray[np.int64]:
+    """Pixels per class (10,) (numba: ``np.bincount`` widens the bytes first, 10x slower)."""
+    return _count(codes.reshape(-1))
