@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   KUKA LWR4+ kinematic model, written from the standard Denavit-Hartenberg table of
-  docs: shared/paper/METHOD.md section 7 (all a_i = 0):
+  docs/method.md section 7 (all a_i = 0):
       d     = [0.31, 0, 0.4, 0, 0.39, 0, 0]                      (m)
       alpha = [pi/2, -pi/2, -pi/2, pi/2, pi/2, -pi/2, 0]         (rad)
   Standard DH gives link i the transform Rz(q_i) Tz(d_i) Rx(alpha_i). In URDF the rotation of a

@@ -129,6 +129,7 @@ class Clik:
         self._evec = np.full(rows, 1.0 / math.sqrt(rows))  # warm start of the smallest eigenvector of J J^T
         self._qdot = np.empty(n)
         self._info = np.zeros(6)
+        self._zero = np.zeros(n)
 
     def velocity(self, q: ArrayLike, p_des: ArrayLike, v_des: ArrayLike) -> NDArray[np.float64]:
         """Joint velocity (nq,) (rad/s) for this cycle, from joint values ``q`` (rad), desired tool
@@ -139,29 +140,53 @@ class Clik:
             robot.model, robot.data, q, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
         )
         pose = robot.data.oMf[robot.tool_frame_id]
-        rot = pose.rotation
+        return self.velocity_at(
+            jac,
+            pose.translation,
+            pose.rotation,
+            q,
+            np.asarray(p_des, float),
+            np.asarray(v_des, float),
+            self._zero,
+        ).copy()
+
+    def velocity_at(
+        self,
+        jac: NDArray[np.float64],
+        position: NDArray[np.float64],
+        rotation: NDArray[np.float64],
+        q: NDArray[np.float64],
+        p_des: NDArray[np.float64],
+        v_des: NDArray[np.float64],
+        z_extra: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """The cycle from kinematics already computed: tool Jacobian ``jac`` (6, nq) (base-frame
+        axes), tool ``position`` (m) and ``rotation`` at ``q``; ``z_extra`` (nq,) rad/s is added to
+        the null-space preference (projected out of the task). Returns an internal buffer (copy it
+        to keep it past the next call)."""
         if self.orientation_mode == "free":
-            _position_kernel(
+            position_kernel(
                 jac,
-                pose.translation,
-                np.asarray(p_des, float),
-                np.asarray(v_des, float),
+                position,
+                p_des,
+                v_des,
                 q,
                 self._limits,
                 self._gains,
                 self._evec,
                 self._qdot,
                 self._info,
+                z_extra,
             )
-            return self._qdot.copy()
+            return self._qdot
         if self.orientation is None:
-            self.orientation = rot.copy()
-        _clik_kernel(
+            self.orientation = rotation.copy()
+        clik_kernel(
             jac,
-            pose.translation,
-            rot,
-            np.asarray(p_des, float),
-            np.asarray(v_des, float),
+            position,
+            rotation,
+            p_des,
+            v_des,
             self.orientation,
             q,
             self._limits,
@@ -169,8 +194,9 @@ class Clik:
             self._evec,
             self._qdot,
             self._info,
+            z_extra,
         )
-        return self._qdot.copy()
+        return self._qdot
 
     @property
     def info(self) -> ClikInfo:
@@ -194,13 +220,14 @@ def _rotation(value: ArrayLike) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True)
-def _clik_kernel(
-    jac, p, rot, p_des, v_des, rot_des, q, limits, gains, evec, qdot, info
+def clik_kernel(
+    jac, p, rot, p_des, v_des, rot_des, q, limits, gains, evec, qdot, info, z_extra
 ):  # pragma: no cover - numba
     """The whole cycle: task velocity, then :func:`_dls`. ``limits`` (3, n): lower, upper, vmax;
     ``gains``: Kp, Ko, lambda_max, sigma threshold, null-space gain, dt; ``evec`` (6,): warm start
     of the smallest eigenvector of J J^T. info <- [|e_p|, orientation error, sigma_min, lambda,
-    speed scale, saturated joints]."""
+    speed scale, saturated joints]. ``z_extra`` (n,) rad/s: a joint motion added to the null-space
+    preference (the whole arm's link repulsion; zeros for the tool alone)."""
     task = np.empty(6)
     e2 = 0.0
     for i in range(3):
@@ -217,13 +244,13 @@ def _clik_kernel(
     task[5] = gains[1] * 0.5 * (m[1, 0] - m[0, 1])
     info[0] = math.sqrt(e2)
     info[1] = math.acos(min(1.0, max(-1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0))))
-    _dls(jac, task, q, limits[0], limits[1], limits[2], gains[5], gains, evec, qdot, info)
+    _dls(jac, task, q, limits[0], limits[1], limits[2], gains[5], gains, evec, qdot, info, z_extra)
 
 
 @numba.njit(cache=True)
-def _position_kernel(jac, p, p_des, v_des, q, limits, gains, evec, qdot, info):  # pragma: no cover - numba
+def position_kernel(jac, p, p_des, v_des, q, limits, gains, evec, qdot, info, z_extra):  # pragma: no cover
     """The "free" cycle: 3-D position task on the linear rows of ``jac`` (6, n), then :func:`_dls`
-    (arguments as :func:`_clik_kernel`; ``evec`` (3,))."""
+    (arguments as :func:`clik_kernel`; ``evec`` (3,))."""
     n = q.shape[0]
     lin = np.empty((3, n))
     task = np.empty(3)
@@ -236,7 +263,7 @@ def _position_kernel(jac, p, p_des, v_des, q, limits, gains, evec, qdot, info): 
             lin[i, j] = jac[i, j]
     info[0] = math.sqrt(e2)
     info[1] = 0.0
-    _dls(lin, task, q, limits[0], limits[1], limits[2], gains[5], gains, evec, qdot, info)
+    _dls(lin, task, q, limits[0], limits[1], limits[2], gains[5], gains, evec, qdot, info, z_extra)
 
 
 @numba.njit(cache=True)
@@ -297,7 +324,7 @@ def _cholesky_apply_inverse(low, b, x):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _dls(jac, task, q, lower, upper, vmax, dt, gains, evec, qdot, info):  # pragma: no cover - numba
+def _dls(jac, task, q, lower, upper, vmax, dt, gains, evec, qdot, info, z_extra):  # pragma: no cover - numba
     """Damped least squares for the task ``jac`` (m, n) qdot = ``task`` (m,) with null-space
     joint-limit avoidance, saturation of joints at their position limits (task re-solved by the
     others) and uniform speed scaling.
@@ -345,7 +372,7 @@ def _dls(jac, task, q, lower, upper, vmax, dt, gains, evec, qdot, info):  # prag
         # null-space part: z = joint-limit gradient on the free joints, minus its task component
         for j in range(n):
             half = 0.5 * (upper[j] - lower[j])
-            z[j] = -gains[4] * mask[j] * (q[j] - 0.5 * (upper[j] + lower[j])) / half
+            z[j] = mask[j] * (z_extra[j] - gains[4] * (q[j] - 0.5 * (upper[j] + lower[j])) / half)
         for i in range(m):
             s = 0.0
             for j in range(n):

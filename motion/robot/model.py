@@ -1,25 +1,14 @@
 """A robot arm loaded from a URDF with Pinocchio: frames, limits, link capsules, clearance.
 
-Everything about the arm (kinematics, joint ranges, speed limits, link geometry) comes from the
-URDF in ``data/robots/``; this module only reads it. Positions are metres in the robot base frame,
-joint values radians, joint speeds rad/s.
+Everything about the arm (kinematics, joint ranges, speed limits, link geometry) comes from its
+URDF (:mod:`motion.robot.description` says which file a name means and where the capsules come
+from); this module only reads it. Positions are metres in the robot base frame, joint values
+radians, joint speeds rad/s.
 
-Link geometry: every ``<collision>`` cylinder of the URDF is read as a *capsule* (its axis is the
-capsule's segment, same radius; a sphere is a capsule of zero length). A capsule is slightly larger
-than its cylinder, so clearances measured on capsules are conservative for the cylinders.
-
-Clearance between a capsule and a superellipsoid (convex for m >= 1) is a *certified lower bound*:
-for any unit direction ``u`` the signed distance between two convex sets A, B satisfies
-
-    sd(A, B) >= min_{a in A} u.a - max_{b in B} u.b        (equality at the best u)
-
-and both terms are exact here (a segment's minimum is at an endpoint; the superellipsoid's support
-is attained at the surface point whose outward normal is ``u``). An alternating search proposes
-good directions; whatever it finds, the reported clearance never exceeds the true one (the stated
-overestimation bound is 0 up to round-off). Accuracy (tests/motion/test_robot.py, pairs within
-0.3 m): median error ~0.05 mm; ellipsoids (m = 1) within 1 mm + 1 %; boxy shapes (m >= 2) whose
-nearest point lies near an edge may be underestimated by up to ~8 % of the distance. Deep
-penetrations are reported deeper than they are. All errors are on the safe side.
+A URDF may hold more than the arm (a gripper's finger joints): every joint that is not on the chain
+from the base to the tool frame is locked (at the sidecar's ``locked`` value, else 0 clipped to its
+range) and Pinocchio's reduced model is what the arm is. Link geometry is capsules; their
+clearance to superellipsoids is a certified lower bound (:mod:`motion.robot.clearance`).
 """
 
 from __future__ import annotations
@@ -30,296 +19,47 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from motion.errors import RobotError
+from motion.robot.chain import capsule_points, capsule_points_many
+from motion.robot.clearance import PackedShapes, capsule_clearance, pack_shapes
+from motion.robot.description import (
+    ROBOTS_DIR,
+    available_robots,
+    collision_capsules,
+    collision_kind,
+    read_sidecar,
+    robot_path,
+    sidecar_path,
+)
+from motion.robot.loading import (
+    LinkCapsules,
+    ancestors,
+    capsules_from_geometry,
+    capsules_from_specs,
+    joint_axis,
+    move_tool,
+    reduce_model,
+    speed_bound,
+)
 from motion.superellipsoid import Superellipsoid
-from ppc_data import data_path
 
-ROBOTS_DIR = data_path("robots")
-
-# Iterations of the clearance search (outer: segment point; inner: surface point). Each proposes a
-# direction whose bound is kept only if better, so more iterations can only tighten the result.
-_OUTER_ITERATIONS = 8
-_INNER_ITERATIONS = 4
-
-
-@dataclass(frozen=True)
-class LinkCapsules:
-    """The arm's link geometry as capsules, expressed in the frames of their parent joints.
-
-    ``names`` (L,), ``joints`` (L,) Pinocchio joint indices (0: the fixed base), ``local`` (L, 2, 3)
-    segment end points in the parent joint frame (m), ``radii`` (L,) (m)."""
-
-    names: tuple[str, ...]
-    joints: NDArray[np.int64]
-    local: NDArray[np.float64]
-    radii: NDArray[np.float64]
-
-    def __len__(self) -> int:
-        return len(self.names)
-
-
-# ---------------------------------------------------------------------------------------------
-# Clearance between capsules and superellipsoids
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class PackedShapes:
-    """Superellipsoids stacked as arrays for the clearance kernel (2-D shapes embedded in 3-D)."""
-
-    centers: NDArray[np.float64]  # (K, 3)
-    rotations: NDArray[np.float64]  # (K, 3, 3) obstacle frame to world
-    semi_axes: NDArray[np.float64]  # (K, 3)
-    exponents: NDArray[np.float64]  # (K,)
-
-    def __len__(self) -> int:
-        return int(self.centers.shape[0])
-
-
-def pack_shapes(shapes: Sequence[Superellipsoid]) -> PackedShapes:
-    """Stack shapes for :func:`capsule_clearance`.
-
-    A 2-D shape (a planar obstacle in the z = 0 plane) is embedded as a 3-D one with a unit third
-    semi-axis: both are symmetric about z = 0 and convex, so for geometry lying in that plane the
-    nearest points lie in the plane too and the 3-D distance equals the 2-D one."""
-    k = len(shapes)
-    centers, rotations = np.zeros((k, 3)), np.tile(np.eye(3), (k, 1, 1))
-    axes, exps = np.ones((k, 3)), np.ones(k)
-    for i, s in enumerate(shapes):
-        if s.dim not in (2, 3):
-            raise RobotError(f"obstacle {i}: clearance needs a 2-D or 3-D shape, got dimension {s.dim}")
-        n = s.dim
-        centers[i, :n], axes[i, :n], exps[i] = s.center, s.semi_axes, s.exponent
-        rotations[i, :n, :n] = s.rotation
-    return PackedShapes(centers, rotations, axes, exps)
-
-
-@numba.njit(cache=True, inline="always")
-def _pow(a: float, p: float) -> float:
-    """a**p for a >= 0; repeated products for the common small integer p (pow is ~10x slower)."""
-    if p == 1.0:
-        return a
-    n = int(p)
-    if n == p and n <= 8:
-        r = a
-        for _ in range(n - 1):
-            r *= a
-        return r
-    return a**p
-
-
-@numba.njit(cache=True)
-def _level(x0: float, x1: float, x2: float, s: NDArray[np.float64], e: float) -> float:
-    """h^(1/e) of a point in the obstacle frame (scaled p-norm: no overflow far away)."""
-    a0, a1, a2 = abs(x0 / s[0]), abs(x1 / s[1]), abs(x2 / s[2])
-    big = max(a0, max(a1, a2))
-    if big == 0.0:
-        return 0.0
-    if e == 2.0:
-        return math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    total = _pow(a0 / big, e) + _pow(a1 / big, e) + _pow(a2 / big, e)
-    if e == 4.0:
-        return big * math.sqrt(math.sqrt(total))
-    return big * total ** (1.0 / e)
-
-
-@numba.njit(cache=True)
-def _normal(y0: float, y1: float, y2: float, s: NDArray[np.float64], e: float) -> tuple[float, float, float]:
-    """Outward unit normal at a surface point y (obstacle frame); zero vector if undefined."""
-    if e == 2.0:  # ellipsoid: no pow
-        g0, g1, g2 = y0 / (s[0] * s[0]), y1 / (s[1] * s[1]), y2 / (s[2] * s[2])
-    else:
-        ep = e - 1.0
-        g0 = math.copysign(_pow(abs(y0 / s[0]), ep) / s[0], y0)
-        g1 = math.copysign(_pow(abs(y1 / s[1]), ep) / s[1], y1)
-        g2 = math.copysign(_pow(abs(y2 / s[2]), ep) / s[2], y2)
-    gn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-    if gn == 0.0:
-        return 0.0, 0.0, 0.0
-    return g0 / gn, g1 / gn, g2 / gn
-
-
-@numba.njit(cache=True)
-def _support(
-    u0: float, u1: float, u2: float, s: NDArray[np.float64], e: float
-) -> tuple[float, float, float, float]:
-    """Support value sigma(u) = max_{y in shape} u.y and the surface point attaining it.
-
-    sigma(u) = ||D u||_q with q = e / (e - 1) the dual exponent (D: semi-axes)."""
-    v0, v1, v2 = s[0] * u0, s[1] * u1, s[2] * u2
-    if e == 2.0:
-        sig = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-        if sig == 0.0:
-            return 0.0, 0.0, 0.0, 0.0
-        return sig, s[0] * v0 / sig, s[1] * v1 / sig, s[2] * v2 / sig
-    q = e / (e - 1.0)
-    a0, a1, a2 = abs(v0), abs(v1), abs(v2)
-    big = max(a0, max(a1, a2))
-    if big == 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    b0, b1, b2 = (a0 / big) ** (q - 1.0), (a1 / big) ** (q - 1.0), (a2 / big) ** (q - 1.0)
-    total = b0 * (a0 / big) + b1 * (a1 / big) + b2 * (a2 / big)  # sum (a/big)^q
-    sig = big * total ** (1.0 / q)
-    norm = total ** ((q - 1.0) / q)  # ||v/big||_q^(q-1)
-    return (
-        sig,
-        math.copysign(s[0] * b0 / norm, v0),
-        math.copysign(s[1] * b1 / norm, v1),
-        math.copysign(s[2] * b2 / norm, v2),
-    )
-
-
-@numba.njit(cache=True)
-def _pair_clearance(
-    e1: NDArray[np.float64], e2: NDArray[np.float64], s: NDArray[np.float64], e: float
-) -> float:
-    """Certified lower bound of the signed distance between segment [e1, e2] and the shape
-    sum |x_j/s_j|^e <= 1 (all in the obstacle frame, unscaled).
-
-    Search: alternate between the segment point x nearest to the current surface point and a
-    surface point y nearest to x. For y, two classic updates are combined: the tangent-plane foot
-    (exact step near a flat surface, overshoots far away) and the support point of the direction
-    x - y (exact far away, overshoots near); taking the harmonic mean of their step lengths is
-    Newton's step on a sphere and adapts to the local curvature. Every normal met gives a bound."""
-    d = e2 - e1
-    dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    # Start at the segment point of least level in scaled coordinates (exact for ellipsoids).
-    t = 0.0
-    fs0, fs1, fs2 = d[0] / s[0], d[1] / s[1], d[2] / s[2]
-    den = fs0 * fs0 + fs1 * fs1 + fs2 * fs2
-    if den > 0.0:
-        t = -(e1[0] / s[0] * fs0 + e1[1] / s[1] * fs1 + e1[2] / s[2] * fs2) / den
-        t = min(1.0, max(0.0, t))
-    best = -1e300
-    x0, x1, x2 = e1[0] + t * d[0], e1[1] + t * d[1], e1[2] + t * d[2]
-    lx = _level(x0, x1, x2, s, e)
-    if lx < 1e-12:  # at the centre: start towards the shortest axis
-        j = 0 if s[0] <= min(s[1], s[2]) else (1 if s[1] <= s[2] else 2)
-        y0, y1, y2 = (s[0] if j == 0 else 0.0), (s[1] if j == 1 else 0.0), (s[2] if j == 2 else 0.0)
-    else:
-        y0, y1, y2 = x0 / lx, x1 / lx, x2 / lx  # radial projection onto the surface
-    for _ in range(_OUTER_ITERATIONS):
-        x0, x1, x2 = e1[0] + t * d[0], e1[1] + t * d[1], e1[2] + t * d[2]
-        outside = 1.0 if _level(x0, x1, x2, s, e) >= 1.0 else -1.0
-        # restart from the box clamp of x (radially projected) when that is nearer: for boxy shapes
-        # (m >= 2) off a face, it lands near the edge where the nearest point lies
-        c0, c1, c2 = min(s[0], max(-s[0], x0)), min(s[1], max(-s[1], x1)), min(s[2], max(-s[2], x2))
-        lc = _level(c0, c1, c2, s, e)
-        if lc > 1e-12:
-            c0, c1, c2 = c0 / lc, c1 / lc, c2 / lc
-            if (x0 - c0) ** 2 + (x1 - c1) ** 2 + (x2 - c2) ** 2 < (x0 - y0) ** 2 + (x1 - y1) ** 2 + (
-                x2 - y2
-            ) ** 2:
-                y0, y1, y2 = c0, c1, c2
-        for _ in range(_INNER_ITERATIONS):
-            n0, n1, n2 = _normal(y0, y1, y2, s, e)
-            # certified bound for direction n: segment minimum minus the support value n.y
-            lo = min(n0 * e1[0] + n1 * e1[1] + n2 * e1[2], n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) - (
-                n0 * y0 + n1 * y1 + n2 * y2
-            )
-            best = max(best, lo)
-            r0, r1, r2 = x0 - y0, x1 - y1, x2 - y2
-            off = n0 * r0 + n1 * r1 + n2 * r2
-            t0, t1, t2 = r0 - off * n0, r1 - off * n1, r2 - off * n2  # tangential residual
-            tan = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            rn = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            if tan < 1e-10 or rn == 0.0:
-                break
-            # support update: the point whose normal is the direction from y to x
-            u0, u1, u2 = outside * r0 / rn, outside * r1 / rn, outside * r2 / rn
-            sig, ys0, ys1, ys2 = _support(u0, u1, u2, s, e)
-            lo = min(u0 * e1[0] + u1 * e1[1] + u2 * e1[2], u0 * e2[0] + u1 * e2[1] + u2 * e2[2]) - sig
-            best = max(best, lo)
-            # foot update: y + tangential residual, projected radially
-            f0, f1, f2 = y0 + t0, y1 + t1, y2 + t2
-            lf = _level(f0, f1, f2, s, e)
-            if lf < 1e-12:
-                break
-            yf0, yf1, yf2 = f0 / lf, f1 / lf, f2 / lf
-            step_f = math.sqrt((yf0 - y0) ** 2 + (yf1 - y1) ** 2 + (yf2 - y2) ** 2)
-            step_s = math.sqrt((ys0 - y0) ** 2 + (ys1 - y1) ** 2 + (ys2 - y2) ** 2)
-            w = step_s / (step_f + step_s) if step_f + step_s > 0.0 else 0.0
-            g0, g1, g2 = y0 + w * (yf0 - y0), y1 + w * (yf1 - y1), y2 + w * (yf2 - y2)
-            lg = _level(g0, g1, g2, s, e)
-            if lg < 1e-12:
-                break
-            y0, y1, y2 = g0 / lg, g1 / lg, g2 / lg
-        n0, n1, n2 = _normal(y0, y1, y2, s, e)
-        lo = min(n0 * e1[0] + n1 * e1[1] + n2 * e1[2], n0 * e2[0] + n1 * e2[1] + n2 * e2[2]) - (
-            n0 * y0 + n1 * y1 + n2 * y2
-        )
-        best = max(best, lo)
-        # next segment point: the one nearest to the surface point (alternating projection)
-        if dd == 0.0:
-            break
-        t_new = ((y0 - e1[0]) * d[0] + (y1 - e1[1]) * d[1] + (y2 - e1[2]) * d[2]) / dd
-        t_new = min(1.0, max(0.0, t_new))
-        if abs(t_new - t) * math.sqrt(dd) < 1e-7:  # segment point settled (often an end point)
-            break
-        t = t_new
-    return best
-
-
-@numba.njit(cache=True)
-def _clearance_kernel(seg, radii, centers, rotations, semi_axes, exponents, out):  # pragma: no cover - numba
-    e1 = np.empty(3)
-    e2 = np.empty(3)
-    for k in range(centers.shape[0]):
-        rot = rotations[k]
-        s = semi_axes[k]
-        e = 2.0 * exponents[k]
-        for i in range(seg.shape[0]):
-            for j in range(3):  # R^T (p - c): into the obstacle frame
-                e1[j] = (
-                    rot[0, j] * (seg[i, 0, 0] - centers[k, 0])
-                    + rot[1, j] * (seg[i, 0, 1] - centers[k, 1])
-                    + rot[2, j] * (seg[i, 0, 2] - centers[k, 2])
-                )
-                e2[j] = (
-                    rot[0, j] * (seg[i, 1, 0] - centers[k, 0])
-                    + rot[1, j] * (seg[i, 1, 1] - centers[k, 1])
-                    + rot[2, j] * (seg[i, 1, 2] - centers[k, 2])
-                )
-            out[i, k] = _pair_clearance(e1, e2, s, e) - radii[i]
-
-
-def capsule_clearance(
-    segments: ArrayLike, radii: ArrayLike, shapes: Sequence[Superellipsoid] | PackedShapes
-) -> NDArray[np.float64]:
-    """Signed clearance (m) between capsules and superellipsoids, shape (L, K).
-
-    ``segments`` (L, 2, 3) capsule axis end points (or (L, 2, 2) in the plane z = 0), ``radii`` (L,),
-    in the same frame as the shapes. Positive: separated by at least that distance; negative:
-    overlapping (its magnitude bounds the penetration from above). Never larger than the true
-    signed distance (a certified lower bound, see the module docstring)."""
-    seg = np.asarray(segments, dtype=float)
-    if seg.ndim != 3 or seg.shape[1] != 2 or seg.shape[2] not in (2, 3):
-        raise RobotError(f"segments: expected shape (L, 2, 3), got {seg.shape}")
-    if seg.shape[2] == 2:
-        seg = np.concatenate([seg, np.zeros(seg.shape[:2] + (1,))], axis=2)
-    packed = shapes if isinstance(shapes, PackedShapes) else pack_shapes(shapes)
-    out = np.empty((seg.shape[0], len(packed)))
-    if out.size:
-        _clearance_kernel(
-            np.ascontiguousarray(seg),
-            np.asarray(radii, dtype=float),
-            packed.centers,
-            packed.rotations,
-            packed.semi_axes,
-            packed.exponents,
-            out,
-        )
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# The robot
-# ---------------------------------------------------------------------------------------------
+__all__ = [
+    "ROBOTS_DIR",
+    "LinkCapsules",
+    "PackedShapes",
+    "PathClearance",
+    "Robot",
+    "RobotError",
+    "available_robots",
+    "capsule_clearance",
+    "load_robot",
+    "pack_shapes",
+    "robot_path",
+]
 
 
 class Robot:
@@ -336,6 +76,7 @@ class Robot:
         name: str,
         source: Path,
         tool_frame: str = "tool",
+        capsules: LinkCapsules | None = None,
     ):
         self.name = name
         self.source = source
@@ -371,17 +112,21 @@ class Robot:
             )
         if not (np.all(np.isfinite(self.velocity_limit)) and np.all(self.velocity_limit > 0)):
             raise RobotError(f"{source}: every joint needs a velocity limit > 0 (<limit velocity>)")
-        self.capsules = _capsules_from_geometry(geometry, source)
-        self._chain_parents = np.array(model.parents, dtype=np.int64)
-        self._chain_placements = np.array([m.homogeneous for m in model.jointPlacements])
-        self._chain_axes = np.array([np.zeros(3)] + [_joint_axis(model, j) for j in range(1, model.njoints)])
-        if not np.all(np.isfinite(self._chain_axes[1:])):
+        self.capsules = capsules if capsules is not None else capsules_from_geometry(geometry, source)
+        self.ancestors = ancestors(model)
+        self.chain_parents = np.array(model.parents, dtype=np.int64)
+        self.chain_placements = np.array([m.homogeneous for m in model.jointPlacements])
+        self.chain_axes = np.array([np.zeros(3)] + [joint_axis(model, j) for j in range(1, model.njoints)])
+        if not np.all(np.isfinite(self.chain_axes[1:])):
             raise RobotError(f"{source}: only revolute joints are supported")
         self._chain_work = np.empty((model.njoints, 4, 4))
         self._reach_joint, self._reach_radius = self._reach_bound()
         pin.forwardKinematics(model, self.data, pin.neutral(model))
         self._reach_center = self.data.oMi[self._reach_joint].translation.copy()
-        self._link_speed_bound = _speed_bound(model, self.capsules)
+        self._link_speed_bound = speed_bound(model, self.capsules)
+        self.speed_bound = self._link_speed_bound  # read-only (L, nq), see link_speed_bound
+        for arr in (self.chain_parents, self.chain_placements, self.chain_axes):
+            arr.setflags(write=False)
         self._inner_reach: float | None = None
 
     # -- limits -------------------------------------------------------------------------------
@@ -416,7 +161,7 @@ class Robot:
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         origins = [data.oMi[j].translation.copy() for j in range(1, model.njoints)]
-        axes = [data.oMi[j].rotation @ _joint_axis(model, j) for j in range(1, model.njoints)]
+        axes = [data.oMi[j].rotation @ joint_axis(model, j) for j in range(1, model.njoints)]
         k = 0
         for cand in range(1, len(origins)):
             if all(np.linalg.norm(np.cross(origins[cand] - origins[i], axes[i])) < 1e-9 for i in range(cand)):
@@ -476,10 +221,10 @@ class Robot:
         qs = np.asarray(q, dtype=float)
         if qs.ndim == 1:
             out = np.empty((len(self.capsules), 2, 3))
-            _capsule_points(
-                self._chain_parents,
-                self._chain_placements,
-                self._chain_axes,
+            capsule_points(
+                self.chain_parents,
+                self.chain_placements,
+                self.chain_axes,
                 qs,
                 self.capsules.joints,
                 self.capsules.local,
@@ -488,10 +233,10 @@ class Robot:
             )
             return out
         out = np.empty((qs.shape[0], len(self.capsules), 2, 3))
-        _capsule_points_many(
-            self._chain_parents,
-            self._chain_placements,
-            self._chain_axes,
+        capsule_points_many(
+            self.chain_parents,
+            self.chain_placements,
+            self.chain_axes,
             np.ascontiguousarray(qs),
             self.capsules.joints,
             self.capsules.local,
@@ -606,47 +351,6 @@ class Robot:
         return result
 
 
-@numba.njit(cache=True)
-def _capsule_points(
-    parents, placements, axes, q, cap_joints, cap_local, work, out
-):  # pragma: no cover - numba
-    """World end points of capsules: oMi[j] = oMi[parent] M_j Rot(axis_j, q_j) for revolute joints
-    in Pinocchio's order (parents before children, joint j uses q[j - 1])."""
-    work[0] = np.eye(4)
-    for j in range(1, parents.shape[0]):
-        ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
-        c, s = math.cos(q[j - 1]), math.sin(q[j - 1])
-        v = 1.0 - c
-        rot = np.empty((3, 3))  # Rodrigues
-        rot[0, 0], rot[0, 1], rot[0, 2] = c + ax * ax * v, ax * ay * v - az * s, ax * az * v + ay * s
-        rot[1, 0], rot[1, 1], rot[1, 2] = ay * ax * v + az * s, c + ay * ay * v, ay * az * v - ax * s
-        rot[2, 0], rot[2, 1], rot[2, 2] = az * ax * v - ay * s, az * ay * v + ax * s, c + az * az * v
-        m = work[parents[j]] @ placements[j]
-        for r in range(3):
-            for k in range(3):
-                work[j, r, k] = m[r, 0] * rot[0, k] + m[r, 1] * rot[1, k] + m[r, 2] * rot[2, k]
-            work[j, r, 3] = m[r, 3]
-        work[j, 3, 0], work[j, 3, 1], work[j, 3, 2], work[j, 3, 3] = 0.0, 0.0, 0.0, 1.0
-    for i in range(cap_joints.shape[0]):
-        t = work[cap_joints[i]]
-        for e in range(2):
-            for r in range(3):
-                out[i, e, r] = (
-                    t[r, 0] * cap_local[i, e, 0]
-                    + t[r, 1] * cap_local[i, e, 1]
-                    + t[r, 2] * cap_local[i, e, 2]
-                    + t[r, 3]
-                )
-
-
-@numba.njit(cache=True)
-def _capsule_points_many(
-    parents, placements, axes, qs, cap_joints, cap_local, work, out
-):  # pragma: no cover - numba
-    for i in range(qs.shape[0]):
-        _capsule_points(parents, placements, axes, qs[i], cap_joints, cap_local, work, out[i])
-
-
 @dataclass(frozen=True)
 class PathClearance:
     """Least link clearance over a path: ``clearance`` (m; inf if nothing was measured), at sample
@@ -673,75 +377,12 @@ def _improve(
     return PathClearance(best.clearance, best.sample, best.link, best.obstacle, evaluated)
 
 
-def _speed_bound(model: pin.Model, capsules: LinkCapsules) -> NDArray[np.float64]:
-    """See :meth:`Robot.link_speed_bound`."""
-    rho = np.zeros((len(capsules), model.nq))
-    for c in range(len(capsules)):
-        j = int(capsules.joints[c])
-        lever = float(np.max(np.linalg.norm(capsules.local[c], axis=1)))  # farthest axis point from joint j
-        while j > 0:  # up the chain: joint j moves every point of the capsule
-            rho[c, model.joints[j].idx_q] = lever
-            lever += float(np.linalg.norm(model.jointPlacements[j].translation))  # |o_j - o_parent(j)|
-            j = int(model.parents[j])
-    rho.setflags(write=False)
-    return rho
+def load_robot(
+    model: str | Path, *, tool_frame: str | None = None, tool_offset: float | None = None
+) -> Robot:
+    """Load a robot by name (see :func:`available_robots`: lwr4plus, panda, ur5, planar2) or URDF path.
 
-
-def _joint_axis(model: pin.Model, j: int) -> NDArray[np.float64]:
-    """Rotation axis of revolute joint j in its own frame (z for the URDF revolute joints here)."""
-    short = model.joints[j].shortname()
-    table = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
-    if short in table:
-        return np.array(table[short], dtype=float)
-    if short == "JointModelRevoluteUnaligned":
-        return np.array(model.joints[j].extract().axis, dtype=float)
-    # prismatic or other: no fixed point; give an axis that never passes through later origins
-    return np.array([np.nan, np.nan, np.nan])
-
-
-def _capsules_from_geometry(geometry: pin.GeometryModel, source: Path) -> LinkCapsules:
-    names, joints, local, radii = [], [], [], []
-    for g in geometry.geometryObjects:
-        shape = g.geometry
-        kind = type(shape).__name__
-        if kind == "Cylinder":
-            half = float(shape.halfLength)
-        elif kind == "Sphere":
-            half = 0.0
-        else:
-            raise RobotError(
-                f"{source}: collision geometry '{g.name}' is a {kind}; use <cylinder> or <sphere>"
-            )
-        ends = np.array([[0.0, 0.0, -half], [0.0, 0.0, half]])
-        local.append(ends @ g.placement.rotation.T + g.placement.translation)
-        names.append(g.name)
-        joints.append(int(g.parentJoint))
-        radii.append(float(shape.radius))
-    if not names:
-        raise RobotError(f"{source}: no <collision> geometry: clearance cannot be measured")
-    arr = np.array(local).reshape(-1, 2, 3)
-    out = LinkCapsules(tuple(names), np.array(joints, dtype=np.int64), arr, np.array(radii))
-    for a in (out.joints, out.local, out.radii):
-        a.setflags(write=False)
-    return out
-
-
-def robot_path(model: str | Path) -> Path:
-    """The URDF of a model name (``"lwr4plus"`` -> data/robots/lwr4plus.urdf) or a path."""
-    p = Path(model)
-    if p.suffix.lower() != ".urdf" and p.parent == Path("."):
-        return ROBOTS_DIR / f"{model}.urdf"
-    return p
-
-
-def available_robots() -> list[str]:
-    """Model names shipped in data/robots/."""
-    return sorted(p.stem for p in ROBOTS_DIR.glob("*.urdf"))
-
-
-def load_robot(model: str | Path, *, tool_frame: str = "tool", tool_offset: float | None = None) -> Robot:
-    """Load a robot by name (see :func:`available_robots`) or URDF path.
-
+    ``tool_frame``: the frame the CLIK controls (default: the sidecar's, else ``"tool"``).
     ``tool_offset`` (m), when given, moves ``tool_frame`` to that distance beyond the ``flange``
     frame along its z axis (the URDF's own offset is used otherwise). Raises RobotError naming the
     file for a missing or malformed URDF."""
@@ -753,28 +394,39 @@ def load_robot(model: str | Path, *, tool_frame: str = "tool", tool_offset: floa
         tree = ET.parse(path)
     except ET.ParseError as exc:
         raise RobotError(f"{path}: malformed URDF XML: {exc}") from exc
-    n_collision = sum(len(link.findall("collision")) for link in tree.getroot().iter("link"))
+    side = sidecar_path(path)
+    sidecar = read_sidecar(side) if side.is_file() else None
+    tool_frame = tool_frame or (sidecar.tool_frame if sidecar and sidecar.tool_frame else "tool")
+    collisions = [c for link in tree.getroot().iter("link") for c in link.findall("collision")]
+    primitive = all(collision_kind(c)[0] in ("cylinder", "sphere") for c in collisions)
     try:
-        pmodel, collision, _visual = pin.buildModelsFromUrdf(str(path))
+        if primitive and sidecar is None:
+            pmodel, collision, _visual = pin.buildModelsFromUrdf(str(path))
+        else:  # meshes or a sidecar: Pinocchio reads the kinematics, the capsules come from elsewhere
+            pmodel, collision = pin.buildModelFromUrdf(str(path)), pin.GeometryModel()
     except (ValueError, RuntimeError) as exc:
         raise RobotError(f"{path}: Pinocchio could not read the URDF: {exc}") from exc
-    if len(collision.geometryObjects) != n_collision:
+    if primitive and sidecar is None and len(collision.geometryObjects) != len(collisions):
         # urdfdom silently drops a link's collision elements when one of them does not parse
         raise RobotError(
-            f"{path}: {n_collision} <collision> elements but {len(collision.geometryObjects)} were read "
+            f"{path}: {len(collisions)} <collision> elements but {len(collision.geometryObjects)} were read "
             "(unsupported geometry? use <cylinder> or <sphere>)"
         )
+    if not pmodel.existFrame(tool_frame):
+        raise RobotError(f"{path}: no frame named '{tool_frame}' (frames: {[f.name for f in pmodel.frames]})")
+    pmodel, collision = reduce_model(pmodel, collision, tool_frame, sidecar.locked if sidecar else {}, path)
+    capsules = None
+    if sidecar is not None:
+        capsules = capsules_from_specs(pmodel, sidecar.capsules, side)
+    elif not primitive:
+        capsules = capsules_from_specs(pmodel, collision_capsules(path, tree.getroot()), path)
     if tool_offset is not None:
-        if not pmodel.existFrame("flange") or not pmodel.existFrame(tool_frame):
-            raise RobotError(f"{path}: tool_offset needs frames 'flange' and '{tool_frame}'")
-        if not math.isfinite(tool_offset):
-            raise RobotError(f"tool_offset: expected a finite number of metres, got {tool_offset!r}")
-        flange = pmodel.frames[pmodel.getFrameId("flange")]
-        tool = pmodel.frames[pmodel.getFrameId(tool_frame)]
-        if tool.parentJoint != flange.parentJoint:
-            raise RobotError(
-                f"{path}: '{tool_frame}' and 'flange' must hang on the same joint to set tool_offset"
-            )
-        tool.placement = flange.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, float(tool_offset)]))
-        pmodel.frames[pmodel.getFrameId(tool_frame)] = tool
-    return Robot(pmodel, collision, name=pmodel.name or path.stem, source=path, tool_frame=tool_frame)
+        move_tool(pmodel, path, tool_frame, tool_offset)
+    return Robot(
+        pmodel,
+        collision,
+        name=pmodel.name or path.stem,
+        source=path,
+        tool_frame=tool_frame,
+        capsules=capsules,
+    )

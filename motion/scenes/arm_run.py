@@ -15,6 +15,13 @@ sample). An obstacle containing the arm's shoulder is a keep-out region of the t
 the tool cannot enter within the joint ranges, see data/scenes/paper_b_robot.json), not an object:
 the links are not measured against it, and ``min_link_clearance_note`` says so.
 
+Whole arm (methods ``ppc-arm``, ``ppc-arm-null``, see :mod:`motion.scenes.methods`): a
+:class:`motion.robot.whole_arm.WholeArm` runs the generator, the CLIK and the link barriers; every
+recorded configuration has every link's certified clearance above zero (its acceptance check), the
+generator restarts from the tool when the links hold it off the path (``arm_resyncs``), and
+``arm_refused`` counts the cycles the check refused (the arm stayed). The scene's events go to the
+WholeArm, which re-activates the link barriers with the generator's.
+
 Joint space (``"space": "joint"``, e.g. planar2): the generator runs on q directly (obstacles are
 C-space regions, see :mod:`motion.robot.cspace`); ``min_link_clearance`` is measured against the scene's
 task-space obstacles, read from the sidecar file ``<scene>.obstacles.json`` beside the scene.
@@ -28,39 +35,34 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from motion.generator import GeneratorOptions
 from motion.robot.clik import Clik, ClikOptions
-from motion.robot.model import Robot, RobotError, load_robot, pack_shapes
+from motion.robot.model import Robot, RobotError, load_robot
+from motion.robot.whole_arm import ArmOptions, WholeArm
+from motion.scenes.arm_summary import Recording, RobotSimulationResult, finish, limit_text
 from motion.scenes.events import apply_due_events, scheduled_events
-from motion.scenes.methods import method_class
-from motion.scenes.scene import Scene
-from motion.scenes.summary import TIMED_STEPS, SimulationResult, summarize
+from motion.scenes.methods import arm_solver, method_class
+from motion.scenes.scene import RobotSpec, Scene
+from motion.scenes.summary import TIMED_STEPS
 
 # The arm is declared unable to follow when the tool is this far from the generated position (m).
 LOST_TRACKING = 0.05
 # Start given in the scene vs forward kinematics of start_joints_deg: allowed mismatch (m).
 START_TOLERANCE = 1e-3
-# Link clearance is evaluated at every this many cycles and, between them, only where the arm's
-# motion bound cannot rule out a smaller value (Robot.path_clearance).
-CLEARANCE_CHECK_EVERY = 50
 
 
-@dataclass
-class RobotSimulationResult(SimulationResult):
-    """SimulationResult + the arm: ``positions`` are the *actual* tool positions (k, 3) (or joint
-    values in joint space), ``desired_positions`` the generator's, ``joints`` (k, nq) rad."""
-
-    desired_positions: NDArray[np.float64] | None = None
-    model: str = ""
+def _spec(scene: Scene) -> RobotSpec:
+    if scene.robot is None:
+        raise RobotError(f"{scene.path or scene.name}: the scene has no 'robot' entry")
+    return scene.robot
 
 
 def _start_joints(scene: Scene, robot: Robot) -> NDArray[np.float64]:
-    q0 = np.radians(np.asarray(scene.robot.start_joints_deg, dtype=float))
+    q0 = np.radians(np.asarray(_spec(scene).start_joints_deg, dtype=float))
     return robot.check_joints(q0, "robot.start_joints_deg")
 
 
@@ -68,7 +70,7 @@ def _prepare(scene: Scene) -> tuple[Robot, NDArray[np.float64]]:
     """Load the model and check everything that can be checked before motion (RobotError)."""
     where = f"{scene.path or scene.name}"
     try:
-        robot = load_robot(scene.robot.model)
+        robot = load_robot(_spec(scene).model)
     except RobotError as exc:
         raise RobotError(f"{where}: robot.model: {exc}") from exc
     try:
@@ -98,7 +100,7 @@ def _prepare(scene: Scene) -> tuple[Robot, NDArray[np.float64]]:
             )
         if np.max(np.abs(q0 - scene.start)) > 1e-6:
             raise RobotError(
-                f"{where}: start (rad) does not equal robot.start_joints_deg {scene.robot.start_joints_deg}"
+                f"{where}: start (rad) does not equal robot.start_joints_deg {_spec(scene).start_joints_deg}"
             )
         for field, t in targets:
             try:
@@ -127,6 +129,11 @@ def simulate_robot(
     joint_space = scene.space == "joint"
     start = q.copy() if joint_space else robot.tool_position(q)
     initial = [so.obstacle for so in scene.obstacles if so.appear_at == 0.0]
+    solver = None if joint_space else arm_solver(method)
+    if solver is not None:
+        return _simulate_whole_arm(
+            scene, robot, q, method, options, clik_options, ArmOptions(solver=solver), settle
+        )
     gen = cls(start, scene.target, initial, dynamics=scene.dynamics, options=options, dt=scene.dt)
     clik = (
         None
@@ -134,133 +141,113 @@ def simulate_robot(
         else Clik(
             robot,
             dt=scene.dt,
-            orientation_mode=scene.robot.orientation,
+            orientation_mode=_spec(scene).orientation,
             options=clik_options or ClikOptions(),
         )
     )
 
     steps = int(round(scene.duration / scene.dt))
     events = scheduled_events(scene, steps)
-    n_task = scene.dim
-    actual = np.empty((steps, n_task))
-    desired = np.empty((steps, n_task))
-    velocities = np.empty((steps, n_task))
-    joints = np.empty((steps, robot.nq))
-    joint_speeds = np.empty((steps, robot.nq))
-    gen_ns: list[int] = []
-    step_ns: list[int] = []
-    max_track = 0.0
-    reason: str | None = None
-    final = scene.final_target
+    rec = Recording.allocate(steps, scene.dim, robot.nq)
     p_act = start.copy()
-    done = 0
-    while done < steps:
-        reason = apply_due_events(gen, events, done, scene.dt)
-        if reason is not None:
+    while rec.done < steps:
+        rec.reason = apply_due_events(gen, events, rec.done, scene.dt)
+        if rec.reason is not None:
             break
         t0 = _time.perf_counter_ns()
         p_des = gen.position
         gen.step()
         t1 = _time.perf_counter_ns()
         p_next = gen.position
-        if joint_space:
+        if clik is None:  # joint space: the generator drives the joints
             qdot = (p_next - q) / scene.dt
             q = p_next
-            p_act = q
         else:
             # the velocity that lands exactly on the generator's next position (its integrator may
             # subdivide a cycle near a barrier, so use the displacement, not gen.velocity)
-            v_des = (p_next - p_des) / scene.dt
-            q, qdot = clik.step(q, p_des, v_des)
+            q, qdot = clik.step(q, p_des, (p_next - p_des) / scene.dt)
         t2 = _time.perf_counter_ns()
-        if done < TIMED_STEPS:
-            gen_ns.append(t1 - t0)
-            step_ns.append(t2 - t0)
+        if rec.done < TIMED_STEPS:
+            rec.gen_ns.append(t1 - t0)
+            rec.step_ns.append(t2 - t0)
         if not math.isfinite(float(q.sum())):  # one sum, not np.all(np.isfinite): this loop runs 1e5 times
-            reason = f"t={(done + 1) * scene.dt:.3f} s: joint values became non-finite"
+            rec.reason = f"t={(rec.done + 1) * scene.dt:.3f} s: joint values became non-finite"
             break
-        if not joint_space:
-            p_act = robot.tool_position(q)
-        actual[done], desired[done], velocities[done], joints[done], joint_speeds[done] = (
-            p_act,
-            p_next,
-            gen.velocity,
+        p_act = q if clik is None else robot.tool_position(q)
+        track = rec.record(p_act, p_next, gen.velocity, q, qdot)
+        if clik is not None and track > LOST_TRACKING:
+            rec.reason = _lost_reason(robot, clik, q, p_next, track, rec.done * scene.dt)
+            break
+        if settle and rec.settled(scene, bool(events), gen.velocity):
+            break
+    return finish(scene, robot, method, gen, q, rec, steps, {} if clik is None else {"avoid": "tool"})
+
+
+def _simulate_whole_arm(
+    scene: Scene,
+    robot: Robot,
+    q,
+    method: str,
+    options: GeneratorOptions,
+    clik_options: ClikOptions | None,
+    arm_options: ArmOptions,
+    settle: bool,
+) -> RobotSimulationResult:
+    """The run loop with the whole arm avoiding (see the module docstring)."""
+    initial = [so.obstacle for so in scene.obstacles if so.appear_at == 0.0]
+    try:
+        arm = WholeArm(
+            robot,
             q,
-            qdot,
+            scene.target,
+            initial,
+            dt=scene.dt,
+            orientation_mode=_spec(scene).orientation,
+            dynamics=scene.dynamics,
+            options=options,
+            clik_options=clik_options or ClikOptions(),
+            arm_options=arm_options,
         )
-        done += 1
-        if not joint_space:
-            gap = p_act - p_next
-            track = math.sqrt(float(gap @ gap))
-            max_track = max(max_track, track)
-            if track > LOST_TRACKING:
-                reason = _lost_reason(robot, clik, q, p_next, track, done * scene.dt)
-                break
-        if (
-            settle
-            and not events
-            and done % 100 == 0
-            and np.linalg.norm(p_act - final) < 0.2 * scene.tolerance
-            and np.linalg.norm(gen.velocity) < 0.02 * scene.tolerance
-        ):
+    except RobotError as exc:
+        raise RobotError(f"{scene.path or scene.name}: {exc}") from exc
+    gen = arm.generator
+    steps = int(round(scene.duration / scene.dt))
+    events = scheduled_events(scene, steps)
+    rec = Recording.allocate(steps, 3, robot.nq)
+    least: tuple[float, str | None, str | None, float] = (math.inf, None, None, 0.0)
+    while rec.done < steps:
+        rec.reason = apply_due_events(arm, events, rec.done, scene.dt)
+        if rec.reason is not None:
             break
-    actual, desired, velocities = actual[:done], desired[:done], velocities[:done]
-    joints, joint_speeds = joints[:done], joint_speeds[:done]
-    times = scene.dt * np.arange(1, done + 1)
-    # measured on the recorded run, not inside the loop: the same figures at a fraction of the cost
-    lower, upper, vmax = robot.lower - 1e-9, robot.upper + 1e-9, robot.velocity_limit * (1 + 1e-9)
-    violations = int(
-        np.count_nonzero(np.any((joints < lower) | (joints > upper) | (np.abs(joint_speeds) > vmax), axis=1))
-    )
-    clearance, clearance_at, clearance_note = _link_clearance(scene, robot, joints, times)
-    summary = summarize(scene, method, times, actual, gen_ns, gen)
-    summary.update(
-        {
-            "robot": robot.name,
-            "max_tracking_error": float(max_track),
-            "joint_limit_violations": violations,
-            "min_link_clearance": clearance,
-            "min_link_clearance_at": clearance_at,
-            "control_step_us_median": float(np.median(step_ns) / 1000.0) if step_ns else None,
-            "generator_final_distance": float(np.linalg.norm(gen.position - final)),
-        }
-    )
-    if clearance_note:
-        summary["min_link_clearance_note"] = clearance_note
-    if reason is None and not summary["reached"]:
-        if summary["generator_final_distance"] <= scene.tolerance and not joint_space:
-            reason = (
-                f"the generator reached the target but the arm stayed {summary['final_distance']:.4f} m away "
-                f"({_limit_text(robot, q)})"
-            )
-        elif done >= steps:
-            reason = f"not within {scene.tolerance} m of the target after {scene.duration:g} s"
-    if reason is not None:
-        summary["reached"] = False
-        summary["reason"] = reason
-    return RobotSimulationResult(
-        times, actual, velocities, summary, list(gen.events), joints, desired, robot.name
-    )
-
-
-def _limit_text(robot: Robot, q: NDArray[np.float64]) -> str:
-    near = [
-        robot.joint_names[i]
-        for i in range(robot.nq)
-        if min(q[i] - robot.lower[i], robot.upper[i] - q[i]) < math.radians(1.0)
-    ]
-    return (
-        f"joints at their limits: {', '.join(near)}"
-        if near
-        else "no joint at its limit: out of the arm's dexterous reach"
-    )
+        t0 = _time.perf_counter_ns()
+        cycle = arm.step()
+        if rec.done < TIMED_STEPS:
+            rec.step_ns.append(_time.perf_counter_ns() - t0)
+        rec.record(cycle.position, gen.position, gen.velocity, cycle.q, cycle.qdot)
+        if cycle.min_clearance < least[0]:
+            least = (cycle.min_clearance, cycle.link, cycle.obstacle, rec.done * scene.dt)
+        if settle and rec.settled(scene, bool(events), gen.velocity):
+            break
+    extra = {
+        "avoid": "arm",
+        "arm_solver": arm_options.solver,
+        "arm_refused": arm.refused,
+        "arm_halved": arm.halved,
+        "arm_resyncs": arm.resyncs,
+        "arm_detours": arm.detours,
+        "arm_min_clearance": None if math.isinf(least[0]) else least[0],
+        "arm_min_clearance_at": None
+        if least[1] is None
+        else {"link": least[1], "obstacle": least[2], "time": least[3]},
+    }
+    return finish(scene, robot, method, gen, arm.q, rec, steps, extra)
 
 
 def _lost_reason(
     robot: Robot, clik: Clik, q: NDArray[np.float64], p_des: NDArray[np.float64], track: float, t: float
 ) -> str:
     info = clik.info
-    cause = _limit_text(robot, q)
+    cause = limit_text(robot, q)
     if info.speed_scale < 0.999:
         cause += f"; joint speeds scaled by {info.speed_scale:.2f}"
     if info.damping > 0:
@@ -275,68 +262,3 @@ def _lost_reason(
     elif clik.orientation_mode == "hold":
         hint = " with the start orientation held (robot.orientation 'free' leaves it to the arm)"
     return f"t={t:.3f} s: the arm cannot follow the generated motion (tool {track:.3f} m from it; {cause}); target unreachable{hint}"
-
-
-def _link_clearance(
-    scene: Scene, robot: Robot, joints: NDArray[np.float64], times: NDArray[np.float64]
-) -> tuple[float | None, dict | None, str | None]:
-    """``min_link_clearance`` (m), where it occurred, and a note on what was not measured.
-
-    Task space: an obstacle that contains the arm's fixed shoulder point (:attr:`Robot.reach_center`)
-    cannot be a physical object (the arm would be inside it from the start); it is a keep-out region
-    of the tool, e.g. the ball around the shoulder that the tool cannot enter within the joint
-    ranges, and the links are not measured against it."""
-    task_obstacles, note = _link_obstacles(scene)
-    windows = _presence(scene, task_obstacles)
-    if scene.space == "task":
-        keep_out = [oid for oid, shape in task_obstacles if shape.level(robot.reach_center) < 1.0]
-        if keep_out:
-            keep = [k for k, (oid, _) in enumerate(task_obstacles) if oid not in keep_out]
-            task_obstacles, windows = [task_obstacles[k] for k in keep], [windows[k] for k in keep]
-            note = (
-                f"not measured against {keep_out}: they contain the arm's shoulder, so they are keep-out "
-                "regions of the tool, not objects"
-            )
-    if not task_obstacles or len(joints) == 0:
-        return None, None, note
-    start_at = np.array([w[0] for w in windows])
-    end_at = np.array([w[1] for w in windows])
-    present = (start_at[None, :] <= times[:, None]) & (times[:, None] < end_at[None, :])
-    found = robot.path_clearance(
-        joints,
-        pack_shapes([shape for _, shape in task_obstacles]),
-        present,
-        check_every=CLEARANCE_CHECK_EVERY,
-    )
-    if found.sample is None:
-        return None, None, note
-    at = {
-        "link": robot.capsules.names[found.link],
-        "obstacle": task_obstacles[found.obstacle][0],
-        "time": float(times[found.sample]),
-    }
-    return found.clearance, at, note
-
-
-def _link_obstacles(scene: Scene) -> tuple[list[tuple[str, object]], str | None]:
-    """(id, task-space shape) pairs the links are checked against, and a note when unavailable."""
-    if scene.space == "task":
-        return [(so.obstacle.id, so.obstacle.shape) for so in scene.obstacles], None
-    from motion.robot.cspace import load_task_obstacles, sidecar_path
-
-    if scene.path is None:
-        return (
-            [],
-            "joint-space scene given without a file: no task-space obstacles to check the links against",
-        )
-    side = sidecar_path(scene.path)
-    if not side.is_file():
-        return [], f"no task-space obstacle file {side.name} beside the scene"
-    return [(o.id, o.shape) for o in load_task_obstacles(side).obstacles], None
-
-
-def _presence(scene: Scene, task_obstacles) -> list[tuple[float, float]]:
-    """Time window of each link obstacle: the scene's own for task space; always for joint space."""
-    if scene.space == "task":
-        return [(so.appear_at, math.inf if so.vanish_at is None else so.vanish_at) for so in scene.obstacles]
-    return [(0.0, math.inf) for _ in task_obstacles]

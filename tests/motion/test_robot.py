@@ -14,7 +14,7 @@ from motion.superellipsoid import Superellipsoid
 Q0_DEG = [-30, 70, 0, -80, 0, 30, 0]
 P0 = np.array([-0.494, 0.285, 0.021])
 
-# Independent of the URDF: METHOD.md section 7, standard DH (a_i = 0), tool 0.078 + 0.010 m.
+# Independent of the URDF: docs/method.md section 7, standard DH (a_i = 0), tool 0.078 + 0.010 m.
 DH_D = [0.31, 0.0, 0.4, 0.0, 0.39, 0.0, 0.0]
 DH_ALPHA = [math.pi / 2, -math.pi / 2, -math.pi / 2, math.pi / 2, math.pi / 2, -math.pi / 2, 0.0]
 TOOL = 0.078 + 0.010
@@ -113,8 +113,8 @@ def test_out_of_reach_target_is_a_clear_error(lwr):
 
 
 def test_missing_and_malformed_models_are_clear_errors(tmp_path):
-    with pytest.raises(RobotError, match="not found.*available: .*lwr4plus"):
-        load_robot("ur5")
+    with pytest.raises(RobotError, match="not found.*available: .*lwr4plus.*panda.*ur5"):
+        load_robot("kuka_kr1000")
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot name='x'><link name=")
     with pytest.raises(RobotError, match="bad.urdf: malformed URDF"):
@@ -129,8 +129,13 @@ def test_missing_and_malformed_models_are_clear_errors(tmp_path):
         )
     )
     capsule.write_text(text)
-    with pytest.raises(RobotError, match="collision> elements but"):
-        load_robot(capsule)
+    as_capsule, as_cylinder = load_robot(capsule), load_robot("planar2")
+    assert np.allclose(as_capsule.capsules.local, as_cylinder.capsules.local)
+    assert np.allclose(as_capsule.capsules.radii, as_cylinder.capsules.radii)
+    unknown = tmp_path / "cone.urdf"
+    unknown.write_text(text.replace("<capsule ", "<cone "))
+    with pytest.raises(RobotError, match="cone.urdf: link 'link_1': unsupported collision geometry 'cone'"):
+        load_robot(unknown)
     notool = tmp_path / "notool.urdf"
     notool.write_text((ROBOTS_DIR / "planar2.urdf").read_text().replace('"tool"', '"tip"'))
     with pytest.raises(RobotError, match="no frame named 'tool'"):

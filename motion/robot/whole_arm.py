@@ -1,0 +1,393 @@
+"""Whole-arm avoidance: every link capsule kept out of every obstacle, by construction, while the
+tool follows the PPC generator.
+
+Quantity kept in its band. For a link capsule c and an obstacle k, ``g_ck(q)`` is the certified
+clearance of :mod:`motion.robot.clearance` (a lower bound of the true distance, m). It plays the
+role the ray clearance ``d - dl`` plays for the tool point (docs/method.md, the barrier): at activation
+(start, an obstacle appears or moves, the target changes, or the pair is approached below g*) the
+band is ``0 < g < rho``, ``rho = max(g(q0), g*) + eta``; the transformed error of ``eps = g - g*``,
+
+    xi = ln( (1 + eps/g*) / (1 - eps/(rho - g*)) ),   dT/deps = 1/g + 1/(rho - g),
+
+is taken on its repulsive side only (eps < 0: a link has no target clearance to be attracted to),
+and a pair is deactivated when it leaves its band upwards (g >= rho: left behind) and re-activated
+when approached below g* again. Its gradient is ``a_ck = u^T J_x(q)`` (u: the bound's witness
+direction, x: the witness point on the capsule axis, J_x its Jacobian), the gradient of a certified
+lower bound of the clearance (see :mod:`motion.robot.clearance`).
+
+How the link terms combine with the tool (two options, ``ArmOptions.solver``):
+
+- ``"nullspace"`` (tool above links): the repulsion ``z = -kh sum xi dT/deps a^T`` joins the CLIK's
+  null-space preference, ``qdot = J# v + (I - J# J)(z + z_limits)``. The links only use the
+  redundancy the tool task leaves.
+- ``"qp"`` (links above tool, the default): the same CLIK solution is then projected onto the
+  link-safe set in the tool's metric,
+
+      min (x - qdot)^T (J^T J + mu I) (x - qdot)   s.t.   a_ck x >= -gamma (g_ck - margin)
+
+  for every pair within the evaluation distance: a barrier on the clearance's rate (g may fall at
+  most exponentially towards ``margin``), kept first; the tool task yields as little as possible
+  (moving in its null space costs only mu), and joints within 0.1 rad of a limit get rows keeping
+  them in range. Solved by Hildreth's dual coordinate ascent (a few rows, ~2 us).
+
+Why "qp" is the default (``ppc compare --suite data/scenes/arm --methods ppc,ppc-arm,ppc-arm-null``,
+README table): with the links below the tool ("nullspace") the tool task keeps driving a link
+into its obstacle whenever the null space cannot move it away (always, with one redundant degree
+of freedom), so the acceptance check refuses cycle after cycle and the arm stalls, safe but
+short of the target (a few scenes of 38 reached). With the links above the tool the constraint
+is met first and the tool gives way in the least costly direction, then comes back (most
+scenes reached, none with a link inside). The repulsion still matters in the qp: it moves the arm
+in the null space before a constraint becomes active, so fewer cycles are constrained.
+
+Why the guarantee does not depend on gains. Whatever the solver returns, a cycle q -> q' is
+*accepted* only if for every pair the certified clearance stays above zero over the whole cycle:
+with ``D_c = rho_c . |q' - q|`` (:meth:`Robot.link_speed_bound`: no point of capsule c moves
+farther on the straight joint-space segment), an exactly evaluated pair needs ``g(q') - D_c > 0``,
+any other pair a carried bound ``lb(q) - D_c > 0``. A refused cycle is halved, up to
+``max_halvings`` times, then the arm stays where it is (q was accepted, so it is safe). By
+induction every commanded configuration, and the straight motion between consecutive ones, keeps
+every link out of every counted obstacle. (A pair already at g <= 0 when an obstacle appears on a
+link may only get out: g(q') - D_c > g(q).) The tool point itself is the generator's: its barrier
+keeps the reference outside, the arm follows it within ``max_tracking_error`` (the link
+constraints can hold the tool off the reference, see below), and ``penetrated`` in the summary is
+checked on the actual tool path.
+
+The generator runs on its own state, as with the tool alone; when the arm is held off the
+generated path by the links (tool more than ``resync`` from it), the generator restarts from the
+tool's measured position (``Generator.set_state``, the paper's measured-state initialisation).
+
+Link-held local minima. A link pressed against its constraint can stall the tool short of the
+target (with the orientation held, a 7-joint arm has one redundant degree of freedom, often not
+enough to swing the elbow around). When the tool has made less than ``stall_progress`` towards the
+target over ``stall_time`` while a link constraint is active, the generator is sent to a detour
+sub-target ``detour`` (m) from the tool along the blocking pair's witness direction (moving the tool
+that way lifts the link off the obstacle), then back to the target once there (or after
+``stall_time`` x 4); at most ``max_detours`` per target. Both are ordinary target changes of the
+generator (its barriers re-activate), so the safety argument above is untouched.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from motion.avoidance import Obstacle
+from motion.errors import GeneratorError, RobotError
+from motion.generator import Dynamics, Generator, GeneratorOptions
+from motion.robot import arm_kernels as ak
+from motion.robot.arm_options import MAX_ROWS, ArmCycle, ArmOptions
+from motion.robot.chain import capsule_ends, joint_frames, tool_kinematics, world_axes
+from motion.robot.clearance import pack_shapes
+from motion.robot.clik import Clik, ClikOptions
+from motion.robot.model import Robot
+
+
+class WholeArm:
+    """The tool's PPC generator, the CLIK and the link barriers of one arm, one 1 ms cycle at a time.
+
+    ``q0`` (rad) the measured start joints; ``target`` (m, base frame); ``obstacles`` for the tool
+    and the links alike (one whose shape contains the arm's shoulder point is a keep-out region of
+    the tool only). :meth:`step` advances one cycle; :meth:`set_target`, :meth:`add_obstacle`,
+    :meth:`remove_obstacle`, :meth:`update_obstacle`, :meth:`set_obstacles` are the events (each
+    re-activates the barriers from the current configuration, like the generator's). Not
+    thread-safe (one per control loop). RobotError if a link starts inside an obstacle."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        q0: ArrayLike,
+        target: ArrayLike,
+        obstacles: Sequence[Obstacle] = (),
+        *,
+        dt: float = 0.001,
+        orientation_mode: str = "hold",
+        dynamics: Dynamics = Dynamics(),
+        options: GeneratorOptions | None = None,
+        clik_options: ClikOptions | None = None,
+        arm_options: ArmOptions | None = None,
+        generator: Generator | None = None,
+    ) -> None:
+        self.robot = robot
+        self.dt = float(dt)
+        self.arm_options = arm_options = arm_options or ArmOptions()
+        self.q = robot.check_joints(q0, "q0").copy()
+        clik_options = clik_options or ClikOptions()
+        self.clik = Clik(robot, dt=dt, orientation_mode=orientation_mode, options=clik_options)
+        n = robot.nq
+        self._work = np.empty((robot.model.njoints, 4, 4))
+        self._zaxes = np.zeros((robot.model.njoints, 3))
+        self._seg = np.empty((len(robot.capsules), 2, 3))
+        self._pose = np.empty((4, 4))
+        self._jac = np.empty((6, n))
+        frame = robot.model.frames[robot.tool_frame_id]
+        self._tool_joint = int(frame.parentJoint)
+        self._tool_local = np.array(frame.placement.homogeneous)
+        # the chain as the acceptance kernel takes it
+        self._chain = (robot.chain_parents, robot.chain_placements, robot.chain_axes, robot.capsules.joints,
+                       robot.capsules.local)  # fmt: skip
+        self._kinematics()
+        start = self._pose[:3, 3].copy()
+        self.generator = generator or Generator(
+            start, target, obstacles, dynamics=dynamics, options=options or GeneratorOptions(), dt=dt
+        )
+        a = arm_options
+        self._cfg = np.zeros(ak.CFG_SIZE)
+        self._cfg[ak.CFG_GSTAR], self._cfg[ak.CFG_ETA], self._cfg[ak.CFG_GAIN] = a.activation, a.eta, a.gain
+        self._cfg[ak.CFG_RATE], self._cfg[ak.CFG_MARGIN], self._cfg[ak.CFG_EVAL] = (
+            a.rate,
+            a.margin,
+            a.evaluate,
+        )
+        self._cfg[ak.CFG_MAXREP] = a.max_repulsion
+        self._rows = np.empty((MAX_ROWS, n))
+        self._b = np.empty(MAX_ROWS)
+        self._z = np.zeros(n)
+        self._rows_task = 6 if orientation_mode == "hold" else 3
+        self._vmax = robot.velocity_limit * clik_options.speed_fraction
+        self.refused = 0
+        self.halved = 0
+        self.resyncs = 0
+        self.detours = 0
+        self._target = np.array(self.generator.target, dtype=float)
+        self._detour_left = arm_options.max_detours
+        self._sub: NDArray[np.float64] | None = None
+        self._cycle = 0
+        self._watch = (0, math.inf)  # (cycle, distance to the target) at the last stall check
+        self._sync_obstacles(reactivate=True)
+        if self._obstacle_ids and self.min_clearance <= 0.0:
+            raise RobotError(
+                f"start: link {self.min_link} is inside or on obstacle {self.min_obstacle!r} "
+                f"(certified clearance {self.min_clearance:.4f} m)"
+            )
+
+    # -- obstacles and events ------------------------------------------------------------------
+    def _sync_obstacles(self, reactivate: bool) -> None:
+        """Restack the link obstacles from the generator's and re-evaluate every pair at q."""
+        robot = self.robot
+        counted = [
+            o
+            for o in self.generator.obstacles
+            if o.shape.dim == 3 and o.shape.level(robot.reach_center) >= 1.0
+        ]
+        self._obstacle_ids = [o.id for o in counted]
+        k = len(counted)
+        self._packed = pack_shapes([o.shape for o in counted])
+        self._reach = np.array([float(np.linalg.norm(o.shape.semi_axes)) for o in counted]).reshape(k)
+        pairs = len(robot.capsules) * k
+        old_active = getattr(self, "_active", None)
+        self._lb = np.full(pairs, -np.inf)
+        self._exact = np.zeros(pairs, dtype=np.int64)
+        self._normal = np.zeros((pairs, 3))
+        self._tpar = np.zeros(pairs)
+        self._mask = np.ones(pairs, dtype=np.int64)
+        self._active = np.zeros(pairs)
+        self._rho = np.zeros(pairs)
+        pk = self._packed
+        # the pair state the kernels share, in their argument order
+        self._pairs = (pk.centers, pk.rotations, pk.semi_axes, pk.exponents, self._reach, self._lb, self._exact,
+                       self._normal, self._tpar, self._mask)  # fmt: skip
+        self._evaluate()
+        if reactivate or old_active is None or len(old_active) != pairs:
+            # every pair (re-)activated from the current configuration: rho = max(g, g*) + eta
+            self._rho[:] = np.maximum(self._lb, self.arm_options.activation) + self.arm_options.eta
+            self._active[:] = (self._lb < self._rho).astype(float)
+
+    def _evaluate(self) -> None:
+        self._argmin = ak.evaluate_pairs(
+            self._seg, self.robot.capsules.radii, *self._pairs, self.arm_options.evaluate
+        )
+
+    def set_target(self, target: ArrayLike) -> None:
+        """The target changes: the generator's barriers and every link pair are re-activated."""
+        self.generator.set_target(target)
+        self._target = np.array(self.generator.target, dtype=float)
+        self._sub, self._detour_left = None, self.arm_options.max_detours
+        self._sync_obstacles(reactivate=True)
+
+    @property
+    def target(self) -> NDArray[np.float64]:
+        """The final target (m, base frame); a detour sub-target is the generator's meanwhile."""
+        return self._target.copy()
+
+    def _limit_rows(self, m: int) -> int:
+        """Append qp rows keeping the joints within 0.1 rad of a limit inside their ranges."""
+        r, q, dt = self.robot, self.q, self.dt
+        for j in np.flatnonzero((q - r.lower < 0.1) | (r.upper - q < 0.1)):
+            for sign, bound in ((1.0, (r.lower[j] - q[j]) / dt), (-1.0, (q[j] - r.upper[j]) / dt)):
+                if m < MAX_ROWS:
+                    self._rows[m] = 0.0
+                    self._rows[m, j] = sign
+                    self._b[m] = bound
+                    m += 1
+        return m
+
+    def _watch_stall(self, constrained: bool) -> None:
+        """Detour logic of the module docstring, looked at every ``stall_time``."""
+        a = self.arm_options
+        every = max(1, int(round(a.stall_time / self.dt)))
+        if self._cycle - self._watch[0] < every:
+            return
+        tool = self._pose[:3, 3]
+        dist = float(np.linalg.norm(tool - self._target))
+        if self._sub is not None:
+            near = float(np.linalg.norm(tool - self._sub)) < 0.02
+            if near or self._cycle - self._watch[0] >= 4 * every:
+                self._sub = None
+                self._retarget(self._target)
+            else:
+                return
+        elif constrained and self._detour_left > 0 and self._argmin >= 0 and dist > 0.01:
+            if self._watch[1] - dist < a.stall_progress:
+                sub = tool + a.detour * self._normal[self._argmin]
+                if self._retarget(sub):
+                    self._sub = sub
+                    self._detour_left -= 1
+                    self.detours += 1
+        self._watch = (self._cycle, dist)
+
+    def _retarget(self, target: NDArray[np.float64]) -> bool:
+        """Send the generator to ``target``; False if it refuses (the target is inside an obstacle)."""
+        try:
+            self.generator.set_target(target)
+        except GeneratorError:
+            return False
+        self._sync_obstacles(reactivate=True)
+        return True
+
+    def add_obstacle(self, obstacle: Obstacle) -> None:
+        """An obstacle appears (GeneratorError if the tool or the target is inside it)."""
+        self.generator.add_obstacle(obstacle)
+        self._sync_obstacles(reactivate=True)
+
+    def remove_obstacle(self, obstacle_id: str) -> None:
+        self.generator.remove_obstacle(obstacle_id)
+        self._sync_obstacles(reactivate=False)
+
+    def update_obstacle(self, obstacle: Obstacle) -> None:
+        self.generator.update_obstacle(obstacle)
+        self._sync_obstacles(reactivate=True)
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> dict[str, list[str]]:
+        """A whole obstacle set by id (live perception), see Generator.set_obstacles."""
+        changed = self.generator.set_obstacles(obstacles)
+        if any(changed.values()):
+            self._sync_obstacles(reactivate=True)
+        return changed
+
+    # -- state ---------------------------------------------------------------------------------
+    def _kinematics(self) -> None:
+        r = self.robot
+        joint_frames(r.chain_parents, r.chain_placements, r.chain_axes, self.q, self._work)
+        capsule_ends(self._work, r.capsules.joints, r.capsules.local, self._seg)
+        world_axes(self._work, r.chain_axes, self._zaxes)
+        tool_kinematics(
+            self._work, self._zaxes, r.ancestors, self._tool_joint, self._tool_local, self._pose, self._jac
+        )
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """The tool's position (m, base frame) at the current joints."""
+        return self._pose[:3, 3].copy()
+
+    @property
+    def min_clearance(self) -> float:
+        """Least certified clearance (m) of any link to any counted obstacle (inf if none)."""
+        return float(self._lb[self._argmin]) if self._argmin >= 0 else math.inf
+
+    @property
+    def min_link(self) -> str | None:
+        """The capsule holding :attr:`min_clearance`."""
+        return (
+            self.robot.capsules.names[self._argmin // len(self._obstacle_ids)] if self._argmin >= 0 else None
+        )
+
+    @property
+    def min_obstacle(self) -> str | None:
+        return self._obstacle_ids[self._argmin % len(self._obstacle_ids)] if self._argmin >= 0 else None
+
+    def link_clearances(self) -> NDArray[np.float64]:
+        """Certified clearance (L, K) (m) of every capsule to every counted obstacle at the current q."""
+        return self.robot.link_clearance(self.q, self._packed)
+
+    # -- the cycle -----------------------------------------------------------------------------
+    def step(self) -> ArmCycle:
+        """One cycle: the generator advances the tool reference, the CLIK and the link terms give
+        a joint velocity, and the acceptance check applies it (or a safe fraction of it)."""
+        gen, r, dt = self.generator, self.robot, self.dt
+        p_des = gen.position
+        gen.step()
+        v_des = (gen.position - p_des) / dt
+        self._z[:] = 0.0
+        m = 0
+        if self._obstacle_ids:
+            m = ak.link_terms(
+                self._seg,
+                r.capsules.joints,
+                r.ancestors,
+                self._work,
+                self._zaxes,
+                len(self._obstacle_ids),
+                self._lb,
+                self._exact,
+                self._normal,
+                self._tpar,
+                self._mask,
+                self._active,
+                self._rho,
+                self._cfg,
+                self._rows,
+                self._b,
+                self._z,
+            )
+        qdot = self.clik.velocity_at(
+            self._jac, self._pose[:3, 3], self._pose[:3, :3], self.q, p_des, v_des, self._z
+        )
+        if m and self.arm_options.solver == "qp":
+            m = self._limit_rows(m)
+            ak.project_qp(self._jac[: self._rows_task], self.arm_options.mu, self._rows, self._b, m, qdot, 30)
+            over = float(np.max(np.abs(qdot) / self._vmax))
+            if over > 1.0:
+                qdot /= over  # uniform: keeps a.qdot >= b for b <= 0
+        # the ranges are hard: a joint the projection would carry out stops at its limit (the
+        # acceptance check below judges the motion actually commanded)
+        qdot = np.clip(qdot, (r.lower - self.q) / dt, (r.upper - self.q) / dt)
+        scale = 1.0
+        if self._obstacle_ids:
+            scale = ak.accept(
+                self.q, qdot, dt, self.arm_options.max_halvings, *self._chain, r.capsules.radii, r.speed_bound,
+                *self._pairs, self.arm_options.evaluate, self._work, self._zaxes, self._seg,
+            )  # fmt: skip
+            self._argmin = int(np.argmin(np.where(self._mask > 0, self._lb, np.inf)))
+        else:
+            self.q += qdot * dt
+            self._kinematics()
+        if scale < 1.0:
+            self.refused += scale == 0.0
+            self.halved += scale > 0.0
+        tool_kinematics(
+            self._work, self._zaxes, r.ancestors, self._tool_joint, self._tool_local, self._pose, self._jac
+        )
+        applied = qdot * scale
+        tool = self._pose[:3, 3]
+        gap = tool - gen.position
+        if float(gap @ gap) > self.arm_options.resync**2:
+            try:
+                gen.set_state(tool, self._jac[:3] @ applied)
+                self.resyncs += 1
+            except GeneratorError:
+                pass  # the tool is nearer an obstacle than the generator admits: keep its own state
+        self._cycle += 1
+        self._watch_stall(m > 0)
+        return ArmCycle(
+            self.q.copy(),
+            applied,
+            tool.copy(),
+            self.min_clearance,
+            self.min_link,
+            self.min_obstacle,
+            scale,
+            m,
+        )
