@@ -11,6 +11,7 @@ from motion.version import __version__
 from perception.bag import BagDataset  # registers ROS bags with open_dataset
 from perception.bag_options import BagOptions
 from perception.errors import ConfigError, DatasetError, FrameError, PerceptionError
+from perception.folder_writer import import_dataset
 from perception.frames import Intrinsics, RGBDFrame, open_dataset
 from perception.perceive import (
     PerceivedObstacle,
@@ -20,6 +21,7 @@ from perception.perceive import (
     perceive_frame,
     verify_coverage,
 )
+from perception.tum import TumDataset  # registers TUM RGB-D sequences with open_dataset
 from perception.workspace import Coverage, Workspace
 
 __all__ = [
@@ -36,8 +38,10 @@ __all__ = [
     "PerceptionError",
     "PerceptionResult",
     "RGBDFrame",
+    "TumDataset",
     "Workspace",
     "__version__",
+    "import_dataset",
     "open_dataset",
     "perceive_frame",
     "verify_coverage",

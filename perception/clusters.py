@@ -126,7 +126,7 @@ def groups(
         if count < opts.small_points:
             clusters.append(small_cluster(f, pix, pts, lo[label - 1].copy(), hi[label - 1], opts))
         else:
-            clusters += split_cluster(f, pix, pts, scfg, min_pixels, flat_codes[pix] == CANDIDATE)
+            clusters += split_cluster(f, pix, pts, opts, min_pixels, flat_codes[pix] == CANDIDATE)
     return clusters, n_noise, noise_span
 
 
@@ -163,11 +163,14 @@ def split_cluster(
     f: FrameState,
     pix: NDArray[np.intp],
     pts: NDArray[np.float32],
-    scfg: SegmentConfig,
+    opts: ClusterOptions,
     min_pixels: int,
     core: NDArray[np.bool_],
 ) -> list[Cluster]:
-    """One component as clusters: split where its footprint falls apart; each marked standing or not."""
+    """One component as clusters: split where its footprint falls apart; each marked standing or
+    not; a piece of fewer than ``small_points`` points boxed like a small component (its box
+    contains its points: no search is worth its cost there)."""
+    scfg = opts.segment
     groups = split_footprint(pts, scfg.footprint_cell, min_pixels, core)
     parts = [(pix, pts)]
     if groups.max() > 0:  # one stable sort, then slices (not a mask per group)
@@ -176,6 +179,9 @@ def split_cluster(
         parts = [(pix[order[a:b]], pts[order[a:b]]) for a, b in zip(bounds[:-1], bounds[1:])]
     out = []
     for p, q in parts:
+        if len(parts) > 1 and len(q) < opts.small_points:
+            out.append(small_cluster(f, p, q, q.min(axis=0).astype(np.float64), q.max(axis=0), opts))
+            continue
         mid = centroid(q)
         out.append(Cluster(p, q, mid, standing_on(f, q, mid, scfg)))
     return out

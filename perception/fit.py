@@ -45,11 +45,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.superellipsoid import Superellipsoid, levels
+from motion.superellipsoid import Superellipsoid
 from perception.cuts import best_cut, box_volume
 from perception.errors import ConfigError, PerceptionError
 from perception.geometry import min_area_angle, rot_z
 from perception.hulls import hull_vertices
+from perception.scaling import mean_level, part_levels, volume_factors, yawed
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ class FitConfig:
     max_parts: int = 6
     split_ratio: float = 0.7  # keep a cut when the halves' boxes take less than this of the parent's
     min_part_extent: float = 0.02  # each half spans at least this along the cut axis
-    exponents: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)  # candidates for m (each costs a shape evaluation)
+    exponents: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)  # candidates for m (closed-form: cheap)
     min_semi_axis: float = 0.005
     extend_to_table: bool = True
     rest_height: float = 0.08  # only objects whose lowest point is this close to the table rest on it
@@ -69,7 +70,6 @@ class FitConfig:
     hidden_depth: bool = True
     hidden_max: float = 0.08
     search_points: int = 800  # subsample size (observed and virtual points) for the cut search
-    exponent_points: int = 300  # at most this many (non-dominated) hull vertices choose the exponent
     slab: float = 0.004  # minimum slab thickness of the containment hulls
     min_part_fraction: float = 0.05  # a part keeps at least this fraction of the search points
     small_points: int = 400  # fewer observed points: one box-shaped superellipsoid (fit_box), no search
@@ -84,7 +84,6 @@ class FitConfig:
             "min_semi_axis": math.isfinite(self.min_semi_axis) and self.min_semi_axis > 0,
             "slab": math.isfinite(self.slab) and self.slab > 0,
             "search_points": self.search_points >= 2,
-            "exponent_points": self.exponent_points >= 1,
             "column_levels": self.column_levels >= 1,
             "small_points": self.small_points >= 0,
         }
@@ -115,29 +114,9 @@ class ObjectFit:
     stats: dict[str, float] = field(default_factory=dict)
 
 
-@numba.njit(cache=True, nogil=True)
-def _yawed(
-    points: NDArray[np.floating], yaw: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Points (k, 3) in the frame rotated by ``yaw`` about z, and their box there (lowest, highest)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    out = np.empty((points.shape[0], 3))
-    lo = np.full(3, np.inf)
-    hi = np.full(3, -np.inf)
-    for i in range(points.shape[0]):
-        x, y = np.float64(points[i, 0]), np.float64(points[i, 1])
-        out[i, 0] = x * c + y * s
-        out[i, 1] = -x * s + y * c
-        out[i, 2] = points[i, 2]
-        for k in range(3):
-            lo[k] = min(lo[k], out[i, k])
-            hi[k] = max(hi[k], out[i, k])
-    return out, lo, hi
-
-
 def _local(points: NDArray[np.floating], yaw: float) -> NDArray[np.float64]:
     """Points (k, 3) in a frame rotated by ``yaw`` about z."""
-    return _yawed(points, yaw)[0]
+    return yawed(points, yaw)[0]
 
 
 Visibility = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
@@ -233,7 +212,7 @@ def _make_node(
 ) -> _Node:
     pts = search[idx]
     yaw = min_area_angle(pts[:, :2])
-    local, lo, hi = _yawed(pts, yaw)
+    local, lo, hi = yawed(pts, yaw)
     floor = 2.0 * config.min_semi_axis
     return _Node(
         idx,
@@ -295,53 +274,22 @@ def _route(
         _route(child, points, order[bounds[k] : bounds[k + 1]], out)
 
 
-@numba.njit(cache=True, nogil=True)
-def _maxima(a: NDArray[np.float64], order: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Indices of the rows of ``a`` (k, 3), visited in ``order`` (decreasing first column), that no
-    earlier row dominates (>= in every column): a superset of the maximal rows."""
-    front = np.empty(len(order), dtype=np.intp)
-    f = 0
-    for q in range(len(order)):
-        i = order[q]
-        dominated = False
-        for r in range(f):
-            j = front[r]
-            if a[j, 0] >= a[i, 0] and a[j, 1] >= a[i, 1] and a[j, 2] >= a[i, 2]:
-                dominated = True
-                break
-        if not dominated:
-            front[f] = i
-            f += 1
-    return front[:f]
-
-
 def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tuple[Superellipsoid, float]:
     """The superellipsoid rotated by ``yaw`` about z containing ``vertices`` (k, 3) grown by the
     margin, with the exponent of the smallest such shape. Returns (shape, containment scale).
 
-    A superellipsoid's level grows with each absolute local coordinate, for every exponent and
-    semi-axes; so its maximum over the vertices is attained on the vertices that no other vertex
-    dominates in all three absolute coordinates about the centre (typically a tenth of them), and
-    only those are evaluated (all of them: the exponent choice and the scale are exact)."""
-    local, lo, hi = _yawed(vertices, yaw)
-    mid = 0.5 * (lo + hi)
-    half = np.maximum(0.5 * (hi - lo), config.min_semi_axis)
+    The largest level per candidate exponent is exact over the vertices (perception.scaling: only
+    the non-dominated ones can hold it, all of them are evaluated), so are the choice and the scale."""
+    exps = tuple(float(m) for m in config.exponents)
+    mid, half, worst = part_levels(vertices, yaw, config.min_semi_axis, exps)
+    best = int(np.argmin(volume_factors(exps) * worst**3))
     R = rot_z(yaw)
-    centre = R @ mid
-    offset = np.abs(local - mid)
-    front = vertices[_maxima(offset, np.argsort(-offset[:, 0]))]
-    probe = front[:: max(1, len(front) // config.exponent_points)]
     # valid by construction (finite points, semi-axes >= min_semi_axis > 0, m >= 1, a rotation
-    # about z), so the shapes skip validation; one batched evaluation for all candidate exponents
-    candidates = [Superellipsoid.trusted(centre, half, float(m), R) for m in config.exponents]
-    worst = levels(candidates, probe).max(axis=1)
-    volumes = [c.volume() * float(w) ** 3 for c, w in zip(candidates, worst)]
-    shape = candidates[int(np.argmin(volumes))]
-    # the scale with the shape's own level (the one checked downstream), 1e-9 more so that
-    # rounding (here, in the dominance test, in a later change of frame) cannot leave a point
-    # outside; floored so that a degenerate part (all points at its centre) keeps positive axes
-    scale = max(float(np.max(shape.level(front))) * (1.0 + config.margin) * (1.0 + 1e-9), 1e-9)
-    return Superellipsoid.trusted(centre, half * scale, shape.exponent, R), scale
+    # about z), so the shape skips validation; 1e-9 more so that rounding (the level evaluated in
+    # another frame downstream) cannot leave a point outside; floored so that a degenerate part
+    # (all points at its centre) keeps positive axes
+    scale = max(float(worst[best]) * (1.0 + config.margin) * (1.0 + 1e-9), 1e-9)
+    return Superellipsoid.trusted(R @ mid, half * scale, exps[best], R), scale
 
 
 def fit_object(
@@ -373,17 +321,19 @@ def fit_object(
     virt = virtual_points(obs, view_xy, config, free, rng)
     # the observed points keep their precision (float32 from the depth image: the kernels read them
     # exactly into float64); the virtual ones, helpers only, are rounded to it
-    shaping = np.concatenate([obs, virt.astype(obs.dtype)])
-    search = (
-        shaping
-        if len(shaping) <= config.search_points
-        else shaping[rng.integers(0, len(shaping), config.search_points)]
+    # one array: the observed points, the loose ones, the virtual ones; the cut search samples the
+    # observed and virtual points only (the same draw as from their concatenation)
+    n_core = len(obs)
+    extra = [] if loose is None or not len(loose) else [np.asarray(loose, dtype=obs.dtype)]
+    allp = np.concatenate([obs, *extra, virt.astype(obs.dtype)])
+    n_obs = n_core + (len(extra[0]) if extra else 0)
+    n_shaping = n_core + len(virt)
+    pick = (
+        np.arange(n_shaping)
+        if n_shaping <= config.search_points
+        else rng.integers(0, n_shaping, config.search_points)
     )
-    if loose is not None and len(loose):
-        obs = np.concatenate([obs, np.asarray(loose, dtype=obs.dtype)])
-    n_obs = len(obs)
-    allp = np.concatenate([obs, virt.astype(obs.dtype)])
-    search = search.astype(np.float64)
+    search = allp[np.where(pick < n_core, pick, pick + (n_obs - n_core))].astype(np.float64)
     min_count = max(8, int(config.min_part_fraction * len(search)))
     root = _make_node(search, np.arange(len(search)), min_count, config)
     leaves = [root]
@@ -421,10 +371,8 @@ def fit_object(
             continue  # only virtual points: nothing observed to protect
         verts = hull_vertices(allp, config.slab, ids=ids)
         shape, scale = fit_part(verts, node.yaw, config)
-        probe = allp[own[:: max(1, len(own) // 256)]]
-        parts.append(
-            FittedPart(shape, int(len(own)), int(len(verts)), scale, float(shape.level(probe).mean()))
-        )
+        probe = own[:: max(1, len(own) // 256)]
+        parts.append(FittedPart(shape, int(len(own)), int(len(verts)), scale, mean_level(allp, probe, shape)))
         n_support += len(verts)
     parts.sort(key=lambda p: (p.shape.center[2], p.shape.center[0]))
     volume = float(sum(p.shape.volume() for p in parts))

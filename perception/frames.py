@@ -21,15 +21,14 @@ from __future__ import annotations
 import json
 import logging
 import math
-import shutil
 import struct
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from perception.errors import DatasetError
 
@@ -39,18 +38,6 @@ CAMERA_FILE = "camera.json"
 FRAMES_FILE = "frames.json"
 DEFAULT_RATE_HZ = 30.0  # stamps of frames without frames.json: index / 30 s
 MAX_IMAGE_PIXELS = 50_000_000  # refuse to decode anything larger (a corrupt or hostile header)
-
-# TUM RGB-D: the ROS default intrinsics of the Freiburg sequences and the depth factor
-TUM_DEFAULT = {
-    "width": 640,
-    "height": 480,
-    "fx": 525.0,
-    "fy": 525.0,
-    "cx": 319.5,
-    "cy": 239.5,
-    "depth_scale": 5000.0,
-}
-TUM_MAX_DT = 0.02  # s, colour/depth association tolerance (as the TUM tools)
 
 
 @dataclass(frozen=True)
@@ -365,71 +352,6 @@ class FolderDataset(Dataset):
         return frame
 
 
-def _read_tum_list(path: Path) -> list[tuple[float, str]]:
-    try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read ({exc})") from exc
-    out = []
-    for n, line in enumerate(lines, 1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = line.split()
-        try:
-            out.append((float(parts[0]), parts[1]))
-        except (ValueError, IndexError) as exc:
-            raise DatasetError(f"{path}: line {n}: expected 'timestamp filename', got {line!r}") from exc
-    return out
-
-
-class TumDataset(Dataset):
-    """TUM RGB-D layout: ``rgb.txt`` and ``depth.txt`` (timestamp, file), associated by nearest
-    timestamp within 20 ms; depth factor 5000. Intrinsics from a ``camera.json`` beside them if
-    present, else the Freiburg ROS defaults (525, 525, 319.5, 239.5)."""
-
-    kind = "tum"
-
-    def __init__(self, root: str | Path):
-        self.root = Path(root)
-        rgb = _read_tum_list(self.root / "rgb.txt")
-        depth = _read_tum_list(self.root / "depth.txt")
-        cam = self.root / CAMERA_FILE
-        if cam.exists():
-            self.intrinsics, self.T_base_camera = load_camera(cam)
-        else:
-            self.intrinsics, self.T_base_camera = Intrinsics(**TUM_DEFAULT), None  # type: ignore[arg-type]
-        self.pairs: list[tuple[float, str, str]] = []
-        if rgb:
-            t_rgb = np.array([t for t, _ in rgb])
-            used: set[int] = set()
-            for t, dfile in depth:
-                j = int(np.argmin(np.abs(t_rgb - t)))
-                if abs(t_rgb[j] - t) <= TUM_MAX_DT and j not in used:
-                    used.add(j)
-                    self.pairs.append((t, rgb[j][1], dfile))
-        if not self.pairs:
-            raise DatasetError(
-                f"{self.root}: no colour/depth pairs within {TUM_MAX_DT * 1000:.0f} ms in rgb.txt and depth.txt"
-            )
-        self.t0 = self.pairs[0][0]
-
-    def __len__(self) -> int:
-        return len(self.pairs)
-
-    def read(self, i: int) -> RGBDFrame:
-        t, cfile, dfile = self.pairs[i]
-        return make_frame(
-            self.root / cfile,
-            self.root / dfile,
-            self.intrinsics,
-            T_base_camera=self.T_base_camera,
-            stamp=t - self.t0,
-            index=i,
-            name=Path(dfile).stem,
-        )
-
-
 class PairDataset(Dataset):
     """One colour/depth pair given on the command line, with its ``camera.json``."""
 
@@ -484,85 +406,8 @@ def open_dataset(
     for probe, opener in READERS:
         if probe(p):
             return opener(p, options)
-    if (p / "rgb.txt").exists() and (p / "depth.txt").exists():
-        return TumDataset(p)
     if (p / CAMERA_FILE).exists() or (p / "depth").is_dir():
         return FolderDataset(p)
     raise DatasetError(
         f"{p}: not a dataset (expected camera.json + color/ + depth/, or TUM rgb.txt + depth.txt)"
     )
-
-
-# -- writing --------------------------------------------------------------------------------------
-def write_camera(root: str | Path, intr: Intrinsics, T_base_camera: ArrayLike | None = None) -> Path:
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    data = intr.to_dict()
-    if T_base_camera is not None:
-        data["T_base_camera"] = np.asarray(T_base_camera, float).round(9).tolist()
-    path = root / CAMERA_FILE
-    path.write_text(json.dumps(data, indent=1) + "\n")
-    return path
-
-
-def write_frame(
-    root: str | Path, name: str, color: NDArray[np.uint8] | None, depth_m: ArrayLike, intr: Intrinsics
-) -> None:
-    """Write ``color/NAME.png`` (RGB) and ``depth/NAME.png`` (metres -> uint16 units of 1/depth_scale;
-    invalid = 0)."""
-    import cv2
-
-    root = Path(root)
-    (root / "depth").mkdir(parents=True, exist_ok=True)
-    d = np.asarray(depth_m, dtype=np.float64) * intr.depth_scale
-    raw = np.where(np.isfinite(d) & (d > 0), np.clip(np.round(d), 0, 65535), 0).astype(np.uint16)
-    if not cv2.imwrite(str(root / "depth" / f"{name}.png"), raw):
-        raise DatasetError(f"{root / 'depth' / name}.png: cannot write")
-    if color is not None:
-        (root / "color").mkdir(parents=True, exist_ok=True)
-        if not cv2.imwrite(
-            str(root / "color" / f"{name}.png"), cv2.cvtColor(np.asarray(color, np.uint8), cv2.COLOR_RGB2BGR)
-        ):
-            raise DatasetError(f"{root / 'color' / name}.png: cannot write")
-
-
-def write_frames_meta(root: str | Path, entries: Sequence[dict[str, Any]]) -> Path:
-    path = Path(root) / FRAMES_FILE
-    path.write_text(json.dumps({"frames": list(entries)}, indent=1) + "\n")
-    return path
-
-
-def import_dataset(
-    src: str | Path,
-    dst: str | Path,
-    *,
-    attribution: Sequence[str] = ("README.md", "LICENSE"),
-    options: Any = None,
-) -> int:
-    """Convert any readable dataset at ``src`` (``options`` as for :func:`open_dataset`) into the
-    folder format at ``dst`` (frames renumbered ``000000``..., depth re-encoded losslessly; per-frame
-    poses, joint positions and robot in ``frames.json``) and copy its attribution files. Bad frames
-    are reported and skipped. Returns the number of frames written."""
-    ds = open_dataset(src, options=options)
-    dst = Path(dst)
-    ds_pose = getattr(ds, "T_base_camera", None)
-    write_camera(dst, ds.intrinsics, ds_pose)  # type: ignore[attr-defined]
-    entries = []
-    for k, frame in enumerate(ds.frames()):
-        name = f"{k:06d}"
-        write_frame(dst, name, frame.color, frame.depth.astype(np.float64), frame.intrinsics)
-        entry: dict[str, Any] = {"name": name, "stamp": frame.stamp, "source": Path(frame.source).name}
-        if frame.T_base_camera is not None and (
-            ds_pose is None or not np.array_equal(frame.T_base_camera, ds_pose)
-        ):
-            entry["T_base_camera"] = np.asarray(frame.T_base_camera, float).round(12).tolist()
-        if frame.joint_positions is not None:
-            entry["joint_positions"] = frame.joint_positions
-        if frame.robot is not None:
-            entry["robot"] = frame.robot
-        entries.append(entry)
-    write_frames_meta(dst, entries)
-    for fname in attribution:
-        if (Path(src) / fname).exists():
-            shutil.copy2(Path(src) / fname, dst / fname)
-    return len(entries)

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from perception.errors import ConfigError
 from perception.segment import Segments
 
 
@@ -54,7 +55,8 @@ def boxes(
 @numba.njit(cache=True, nogil=True)
 def _bfs(
     out: NDArray[np.int32],
-    mask: NDArray[np.bool_],
+    state: NDArray[np.uint8],
+    want: int,
     depth: NDArray[np.float32],
     w: int,
     steps: int,
@@ -63,15 +65,16 @@ def _bfs(
     queue: NDArray[np.int64],
     tail: int,
     seeds: NDArray[np.int64],
-    dist: NDArray[np.int32],
+    dist: NDArray[np.uint8],
 ) -> int:
-    """Grow the labels ``out`` (flat) breadth-first over the ``mask`` pixels (flat; ``seeds``: their
-    indices), each step to an 8-neighbour within the depth jump, at most ``steps`` steps (``dist``:
-    zeros, scratch); new pixels are appended to ``queue`` from ``tail``; returns the new tail."""
+    """Grow the labels ``out`` (flat) breadth-first over the pixels whose ``state`` is ``want``
+    (flat; ``seeds``: their indices), each step to an 8-neighbour within the depth jump, at most
+    ``steps`` steps (``dist``: zeros, scratch, saturating at 255: ``steps`` is below 255 or
+    unlimited); new pixels are appended to ``queue`` from ``tail``; returns the new tail."""
     n = len(out)
     h = n // w
     start = tail
-    for p in seeds:  # mask pixels next to a labelled one: the first step
+    for p in seeds:  # pixels next to a labelled one: the first step
         if out[p] != 0:
             continue
         i, j = p // w, p % w
@@ -99,9 +102,13 @@ def _bfs(
         for a in range(max(i - 1, 0), min(i + 2, h)):
             for b in range(max(j - 1, 0), min(j + 2, w)):
                 q = a * w + b
-                if mask[q] and out[q] == 0 and abs(depth[q] - depth[p]) < jump_abs + jump_rel * depth[p]:
+                if (
+                    state[q] == want
+                    and out[q] == 0
+                    and abs(depth[q] - depth[p]) < jump_abs + jump_rel * depth[p]
+                ):
                     out[q] = out[p]
-                    dist[q] = dist[p] + 1
+                    dist[q] = min(dist[p] + 1, 255)
                     queue[tail] = q
                     tail += 1
     return tail
@@ -121,35 +128,38 @@ def _grow(
     jump_abs: float,
     jump_rel: float,
 ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
-    """Kernel of :func:`grow` (long: one pass to split the pixels, two searches, a regrouping)."""
+    """Kernel of :func:`grow` (long: one pass to split the pixels, two searches, a regrouping).
+    Grows ``labels`` in place (byte-sized scratch only: the image-sized arrays dominated its time)."""
     h, w = labels.shape
     k = len(starts) - 2
-    lab = labels.reshape(-1)
+    out = labels.reshape(-1)
     c = codes.reshape(-1)
     d = depth.reshape(-1)
     n = h * w
-    out = np.zeros(n, dtype=np.int32)
-    loose = np.zeros(n, dtype=np.bool_)
-    band = np.zeros(n, dtype=np.bool_)
+    state = np.zeros(n, dtype=np.uint8)  # 1 loose, 2 band
     loose_at = np.empty(n, dtype=np.int64)
     band_at = np.empty(n, dtype=np.int64)
     n_loose = n_band = 0
     for p in range(n):
-        lp = lab[p]
-        if lp > 0 and not small[lp - 1]:
-            out[p] = lp
-        elif lp > 0 or c[p] == loose_code:
-            loose[p] = True
+        lp = out[p]
+        if lp > 0:
+            if small[lp - 1]:
+                out[p] = 0
+                state[p] = 1
+                loose_at[n_loose] = p
+                n_loose += 1
+        elif c[p] == loose_code:
+            state[p] = 1
             loose_at[n_loose] = p
             n_loose += 1
         elif c[p] == band_code:
-            band[p] = True
+            state[p] = 2
             band_at[n_band] = p
             n_band += 1
     queue = np.empty(n_loose + n_band + 1, dtype=np.int64)
-    dist = np.zeros(n, dtype=np.int32)
-    tail = _bfs(out, loose, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, loose_at[:n_loose], dist)
-    tail = _bfs(out, band, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at[:n_band], dist)
+    dist = np.zeros(n, dtype=np.uint8)
+    tail = _bfs(out, state, 1, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, loose_at[:n_loose], dist)
+    tail = _bfs(out, state, 2, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at[:n_band], dist)
     counts = np.zeros(k + 1, dtype=np.int64)
     for g in range(1, k + 1):
         if not small[g - 1]:
@@ -171,8 +181,11 @@ def _grow(
         p = queue[t]
         new_order[pos[out[p]]] = p
         pos[out[p]] += 1
-        loose[p] = False
-    return out.reshape((h, w)), counts, new_order, new_starts, loose.reshape((h, w))
+    left = np.zeros(n, dtype=np.bool_)
+    for t in range(n_loose):
+        p = loose_at[t]
+        left[p] = out[p] == 0
+    return out.reshape((h, w)), counts, new_order, new_starts, left.reshape((h, w))
 
 
 def grow(
@@ -192,7 +205,10 @@ def grow(
     a can's side seen from above, kept out of the labelling so that they cannot glue two objects)
     without limit, then the ``band_code`` pixels (an object's bottom rim on the support) at most
     ``band_steps`` away. Returns the grown components (small ones empty) and the loose pixels left
-    over (isolated). Linear in the pixels: one pass to seed each search, one breadth-first search."""
+    over (isolated). Linear in the pixels: one pass to seed each search, one breadth-first search.
+    ``segs.labels`` is grown in place (it becomes the returned labels)."""
+    if not 0 <= band_steps < 255:  # the kernel's step counts are bytes
+        raise ConfigError(f"grow: band_steps must be 0-254, got {band_steps}")
     out, counts, order, starts, left = _grow(
         segs.labels,
         segs.order,

@@ -60,4 +60,4 @@ def draw_overlay(frame: RGBDFrame, result: object, alpha: float = 0.35) -> NDArr
     summary = f"{frame.name}: table + {n_obj} objects, {len(result.objects)} superellipsoids, {result.timings['total']:.1f} ms"  # type: ignore[attr-defined]
     cv2.putText(out, summary, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(out, summary, (8, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    return out
+    return np.asarray(out, dtype=np.uint8)

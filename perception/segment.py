@@ -269,10 +269,11 @@ def segment(mask: NDArray[np.bool_], depth: NDArray[np.float32], config: Segment
 
 @numba.njit(cache=True, nogil=True)
 def _cells(
-    xy: NDArray[np.floating], cell: np.float32, max_cells: int
+    xy: NDArray[np.floating], cell: np.float32, max_cells: int, core: NDArray[np.bool_], need: int
 ) -> tuple[NDArray[np.int64], NDArray[np.uint8]]:
-    """Flat index of each point's ``cell``-sized table cell and the occupancy grid (empty when it
-    would have more than ``max_cells`` cells)."""
+    """Flat index of each point's ``cell``-sized table cell and the occupancy grid: 1 where at
+    least ``need`` (< 255) of the ``core`` points fall (empty when it would have more than
+    ``max_cells`` cells)."""
     n = xy.shape[0]
     x0, y0 = xy[:, 0].min(), xy[:, 1].min()
     ci = np.empty(n, dtype=np.int64)
@@ -287,8 +288,12 @@ def _cells(
         return ci[:0], np.zeros((0, 0), dtype=np.uint8)
     grid = np.zeros((nx, ny), dtype=np.uint8)
     for k in range(n):
-        grid[ci[k], cj[k]] = 1
+        if core[k] and grid[ci[k], cj[k]] < need:  # counts saturate at need: bytes suffice
+            grid[ci[k], cj[k]] += 1
         ci[k] = ci[k] * ny + cj[k]
+    flat = grid.reshape(-1)
+    for q in range(len(flat)):
+        flat[q] = 1 if flat[q] >= need else 0
     return ci, grid
 
 
@@ -309,13 +314,12 @@ def split_footprint(
 
     if len(xy) == 0:
         return np.zeros(0, dtype=np.int32)
-    flat, grid = _cells(xy, np.float32(cell), 4_000_000)
-    if grid.size == 0:  # absurdly spread (noise): leave it whole
-        return np.zeros(len(xy), dtype=np.int32)
     # a cell is occupied by at least CELL_POINTS core points: a stray flying pixel in a gap is not
     # a surface (every real face projects densely: a face seen edge-on falls into a thin row of cells)
-    sel = flat if core is None else flat[core]
-    grid.reshape(-1)[:] = np.bincount(sel, minlength=grid.size) >= CELL_POINTS
+    mask = np.ones(len(xy), dtype=np.bool_) if core is None else np.ascontiguousarray(core, dtype=np.bool_)
+    flat, grid = _cells(xy, np.float32(cell), 4_000_000, mask, CELL_POINTS)
+    if grid.size == 0:  # absurdly spread (noise): leave it whole
+        return np.zeros(len(xy), dtype=np.int32)
     n, cc = cv2.connectedComponents(grid, connectivity=8)
     if n <= 2:
         return np.zeros(len(xy), dtype=np.int32)

@@ -23,7 +23,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from perception.errors import DatasetError
-from perception.frames import Intrinsics, write_camera, write_frame, write_frames_meta
+from perception.folder_writer import write_camera, write_frame, write_frames_meta
+from perception.frames import Intrinsics
 
 REALSENSE_640 = Intrinsics(640, 480, 612.937, 613.173, 322.549, 248.158, 1000.0)  # the bundled real camera
 
@@ -31,7 +32,7 @@ REALSENSE_640 = Intrinsics(640, 480, 612.937, 613.173, 322.549, 248.158, 1000.0)
 def _pose(xyz: ArrayLike, yaw_deg: float = 0.0) -> NDArray[np.float64]:
     T = np.eye(4)
     a = math.radians(yaw_deg)
-    T[:3, :3] = [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]]
+    T[:3, :3] = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
     T[:3, 3] = xyz
     return T
 
@@ -93,7 +94,8 @@ def box(size: ArrayLike, at: ArrayLike) -> Any:
 def lamp(at: ArrayLike, name: str = "lamp") -> SceneObject:
     """A desk lamp: base disc, thin pole, and a wide shade on top (the paper's three-ellipsoid object)."""
     parts = [cylinder(0.07, 0.02, 0.0), cylinder(0.008, 0.28, 0.02, 16), cylinder(0.09, 0.10, 0.30)]
-    return SceneObject(name, parts, _pose([at[0], at[1], 0.0]), (230, 200, 60))
+    xy = np.asarray(at, dtype=float)
+    return SceneObject(name, parts, _pose([xy[0], xy[1], 0.0]), (230, 200, 60))
 
 
 def paper_scene() -> Scene:
@@ -214,14 +216,20 @@ def render(
     info = []
     for mesh, inst, color in _scene_meshes(scene):
         rc.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+            o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),  # type: ignore[call-overload]
+            o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),  # type: ignore[call-overload]
         )
         info.append((inst, color))
     # Open3D puts pixel centres at u + 0.5; shift the principal point so they match ours
     K = np.array([[intr.fx, 0, intr.cx + 0.5], [0, intr.fy, intr.cy + 0.5], [0, 0, 1.0]])
     world_to_cam = np.linalg.inv(T)
-    rays = rc.create_rays_pinhole(o3d.core.Tensor(K), o3d.core.Tensor(world_to_cam), intr.width, intr.height)
+    # open3d's stubs do not declare Tensor(numpy array)
+    rays = rc.create_rays_pinhole(
+        o3d.core.Tensor(K),  # type: ignore[call-overload]
+        o3d.core.Tensor(world_to_cam),  # type: ignore[call-overload]
+        intr.width,
+        intr.height,
+    )
     hit = rc.cast_rays(rays)
     depth = hit["t_hit"].numpy().astype(np.float32)  # ray directions have unit z in the camera: t = depth
     gid = hit["geometry_ids"].numpy()

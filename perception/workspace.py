@@ -93,25 +93,34 @@ def _classify(
     ``slab``: centre x, y, z, cos, sin of its yaw, semi-axes a, b, c (m = 2), table frame."""
     h, w = z.shape
     out = np.zeros((h, w), dtype=np.uint8)
+    # a point is d * (fu[j], fv[i], 1): each transformed coordinate is d * (col[j] + row[i]) + t,
+    # the column and row terms computed once (6 rows: base x y z, table x y z)
+    M = np.empty((6, 4))
+    M[:3] = T_bc[:3]
+    M[3:] = T_tc[:3]
+    col = np.empty((6, w))
+    for r in range(6):
+        for j in range(w):
+            col[r, j] = M[r, 0] * fu[j]
+    row = np.empty(6)
     for i in range(h):
+        for r in range(6):
+            row[r] = M[r, 1] * fv[i] + M[r, 2]
         for j in range(w):
             if not valid[i, j]:
                 continue
             d = np.float64(z[i, j])
-            x, y = d * fu[j], d * fv[i]
-            inside = True
-            for r in range(3):
-                b = T_bc[r, 0] * x + T_bc[r, 1] * y + T_bc[r, 2] * d + T_bc[r, 3]
-                if b < box[r] or b > box[3 + r]:
-                    inside = False
-            if not inside:
+            b0 = d * (col[0, j] + row[0]) + M[0, 3]
+            b1 = d * (col[1, j] + row[1]) + M[1, 3]
+            b2 = d * (col[2, j] + row[2]) + M[2, 3]
+            if b0 < box[0] or b0 > box[3] or b1 < box[1] or b1 > box[4] or b2 < box[2] or b2 > box[5]:
                 out[i, j] = 1  # OUTSIDE
                 continue
             code = 4  # CANDIDATE
             if has_table:
-                tx = T_tc[0, 0] * x + T_tc[0, 1] * y + T_tc[0, 2] * d + T_tc[0, 3]
-                ty = T_tc[1, 0] * x + T_tc[1, 1] * y + T_tc[1, 2] * d + T_tc[1, 3]
-                tz = T_tc[2, 0] * x + T_tc[2, 1] * y + T_tc[2, 2] * d + T_tc[2, 3]
+                tx = d * (col[3, j] + row[3]) + M[3, 3]
+                ty = d * (col[4, j] + row[4]) + M[4, 3]
+                tz = d * (col[5, j] + row[5]) + M[5, 3]
                 dx, dy = tx - rect[0], ty - rect[1]
                 u = dx * rect[2] + dy * rect[3]
                 v = -dx * rect[3] + dy * rect[2]
@@ -230,10 +239,17 @@ class Coverage:
 
 @numba.njit(cache=True, nogil=True)
 def _count(codes: NDArray[np.uint8]) -> NDArray[np.int64]:
-    out = np.zeros(256, dtype=np.int64)
-    for c in codes:
-        out[c] += 1
-    return out[:10]
+    out = np.zeros((4, 256), dtype=np.int64)  # four histograms: no store-to-load chain per byte
+    n = len(codes)
+    m = n - n % 4
+    for i in range(0, m, 4):
+        out[0, codes[i]] += 1
+        out[1, codes[i + 1]] += 1
+        out[2, codes[i + 2]] += 1
+        out[3, codes[i + 3]] += 1
+    for i in range(m, n):
+        out[0, codes[i]] += 1
+    return (out[0] + out[1] + out[2] + out[3])[:10]
 
 
 def count_classes(codes: NDArray[np.uint8]) -> NDArray[np.int64]:

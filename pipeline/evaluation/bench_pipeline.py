@@ -32,7 +32,11 @@ def bench_obstacles(k: int, seq: int, rng: np.random.Generator | None = None) ->
     stream sees them: 0.5 mm of fit noise on every set (each set is new on the wire), and one box
     moving 3 cm every 30th set (a real change, re-activated by the generator)."""
     rng = rng or np.random.default_rng(seq)
-    out = [Obstacle("table", Superellipsoid([0.5, 0.0, -0.1], [1.5, 1.5, 0.1], 2.0), gain=0.01)]
+    out = [
+        Obstacle(
+            "table", Superellipsoid(np.array([0.5, 0.0, -0.1]), np.array([1.5, 1.5, 0.1]), 2.0), gain=0.01
+        )
+    ]
     for i in range(k - 1):
         a = 2 * np.pi * i / max(1, k - 1)
         moved = 0.03 * ((seq // 30) % 2) if i == (seq // 30) % max(1, k - 1) else 0.0

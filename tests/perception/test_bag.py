@@ -21,7 +21,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from perception.bag import BagDataset
 from perception.bag_options import BagOptions
 from perception.errors import DatasetError
-from perception.frames import import_dataset, open_dataset
+from perception.folder_writer import import_dataset
+from perception.frames import open_dataset
 from perception.perceive import Perceiver, PerceptionConfig
 
 REPO = Path(__file__).resolve().parents[2]

@@ -10,16 +10,9 @@ import numpy as np
 import pytest
 
 from perception.errors import DatasetError
-from perception.frames import (
-    FolderDataset,
-    Intrinsics,
-    PairDataset,
-    TumDataset,
-    import_dataset,
-    open_dataset,
-    write_camera,
-    write_frame,
-)
+from perception.folder_writer import import_dataset, write_camera, write_frame
+from perception.frames import FolderDataset, Intrinsics, PairDataset, open_dataset
+from perception.tum import TumDataset
 
 INTR = Intrinsics(64, 48, 50.0, 50.0, 32.0, 24.0, 1000.0)
 
