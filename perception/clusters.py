@@ -72,8 +72,8 @@ def components(
     larger): its point count and largest span."""
     scfg = opts.segment
     first = segment(codes == CANDIDATE, f.z, scfg)
-    segs, left = grow(first, small_labels(f, first, opts), codes, GRAZING, BAND, f.z)
-    codes[codes == BAND] = SUPPORT  # the band pixels no object took (exempt)
+    # the band pixels no object took become SUPPORT (exempt)
+    segs, left = grow(first, small_labels(f, first, opts), codes, GRAZING, BAND, SUPPORT, f.z)
     clusters, n_noise, span = groups(f, codes, segs, opts)
     more, n_noise2, span2 = groups(f, codes, segment(left, f.z, scfg), opts)
     return clusters + more, n_noise + n_noise2, max(span, span2)

@@ -123,6 +123,7 @@ def _grow(
     codes: NDArray[np.uint8],
     loose_code: int,
     band_code: int,
+    rest_code: int,
     depth: NDArray[np.float32],
     band_steps: int,
     jump_abs: float,
@@ -181,6 +182,10 @@ def _grow(
         p = queue[t]
         new_order[pos[out[p]]] = p
         pos[out[p]] += 1
+    for t in range(n_band):  # the band pixels no component took get ``rest_code``
+        p = band_at[t]
+        if out[p] == 0:
+            c[p] = rest_code
     left = np.zeros(n, dtype=np.bool_)
     for t in range(n_loose):
         p = loose_at[t]
@@ -194,6 +199,7 @@ def grow(
     codes: NDArray[np.uint8],
     loose_code: int,
     band_code: int,
+    rest_code: int,
     depth: NDArray[np.float32],
     band_steps: int = 3,
     jump_abs: float = 0.05,
@@ -204,7 +210,8 @@ def grow(
     components and the ``loose_code`` pixels (edge-on "flying pixels" along an object's silhouette,
     a can's side seen from above, kept out of the labelling so that they cannot glue two objects)
     without limit, then the ``band_code`` pixels (an object's bottom rim on the support) at most
-    ``band_steps`` away. Returns the grown components (small ones empty) and the loose pixels left
+    ``band_steps`` away; the band pixels no component took are set to ``rest_code`` in ``codes``
+    (in the same pass: no extra sweep of the image). Returns the grown components (small ones empty) and the loose pixels left
     over (isolated). Linear in the pixels: one pass to seed each search, one breadth-first search.
     ``segs.labels`` is grown in place (it becomes the returned labels)."""
     if not 0 <= band_steps < 255:  # the kernel's step counts are bytes
@@ -217,6 +224,7 @@ def grow(
         codes,
         int(loose_code),
         int(band_code),
+        int(rest_code),
         depth,
         int(band_steps),
         float(jump_abs),

@@ -9,6 +9,9 @@ Pairs (capsule c, obstacle k) are flattened ``p = c * K + k``. Per pair the cont
   minus the motion bound since (or the bounding-sphere bound), always below the true clearance;
 - ``active`` (P,) and ``rho`` (P,): the PPC barrier state (activation flag, band upper bound);
 - ``mask`` (P,): whether obstacle k counts for the links at all (present, not a keep-out region).
+
+The tool point is accepted in the same halving loop (:mod:`motion.robot.acceptance`), against its
+own obstacle set (keep-out regions included) and without the links' margin.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import math
 import numba
 import numpy as np
 
+from motion.robot.acceptance import point_admits, point_bounds, tool_point
 from motion.robot.chain import capsule_ends, joint_frames, point_jacobian, world_axes
 from motion.robot.clearance import pair_witness, sphere_bound
 
@@ -238,10 +242,22 @@ def accept(
     work,
     zaxes,
     seg,
+    tool_joint,
+    tool_local,
+    tool_rho,
+    t_centers,
+    t_rotations,
+    t_semi_axes,
+    t_exponents,
+    t_reach,
+    tool_clear,
+    tool_threshold,
 ):  # pragma: no cover - numba
     """Move q by qdot dt if every counted pair keeps a certified clearance above zero over the whole
-    cycle; otherwise halve the motion (up to ``max_halvings`` times), else stay. Updates q, the pair
-    state, the joint frames ``work``/``zaxes`` and segments ``seg`` to the accepted configuration.
+    cycle, and the tool point stays out of every tool obstacle (``t_*``; its bounds ``tool_clear``
+    (K_t,) at q, see :mod:`motion.robot.acceptance`); otherwise halve the motion (up to
+    ``max_halvings`` times), else stay. Updates q, the pair state, ``tool_clear``, the joint frames
+    ``work``/``zaxes`` and segments ``seg`` to the accepted configuration.
 
     A cycle from q to q' = q + dq is accepted when, for every pair (c, k) with D_c = speed_bound[c]
     . |dq| (no point of capsule c moves farther than D_c on the straight joint-space segment):
@@ -259,11 +275,25 @@ def accept(
     nrm_try = np.empty((n_pairs, 3))
     t_try = np.empty(n_pairs)
     motion = np.empty(cap_joints.shape[0])
+    x = np.empty(3)
+    point_seg = np.empty((1, 2, 3))
+    point_radius = np.zeros(1)
+    tool_try = np.empty(t_centers.shape[0])
     scale = 1.0
     for _ in range(max_halvings + 1):
+        tool_motion = 0.0
         for j in range(n):
             dq[j] = scale * qdot[j] * dt
             q_new[j] = q[j] + dq[j]
+            tool_motion += tool_rho[j] * abs(dq[j])
+        joint_frames(parents, placements, axes, q_new, work)
+        if t_centers.shape[0] > 0:  # the tool first: one point, cheaper than the links
+            tool_point(work, tool_joint, tool_local, x)
+            point_bounds(x, t_centers, t_rotations, t_semi_axes, t_exponents, t_reach, tool_clear, tool_motion,
+                         tool_threshold, point_seg, point_radius, tool_try)  # fmt: skip
+            if not point_admits(tool_clear, tool_try, tool_motion):
+                scale *= 0.5
+                continue
         for c in range(cap_joints.shape[0]):
             s = 0.0
             for j in range(n):
@@ -271,7 +301,6 @@ def accept(
             motion[c] = s
         for p in range(n_pairs):
             lb_try[p] = lb[p] - motion[p // n_obs]
-        joint_frames(parents, placements, axes, q_new, work)
         capsule_ends(work, cap_joints, cap_local, seg)
         evaluate_pairs(
             seg,
@@ -304,6 +333,8 @@ def accept(
         if ok:
             for j in range(n):
                 q[j] = q_new[j]
+            for i in range(tool_try.shape[0]):
+                tool_clear[i] = tool_try[i]
             for p in range(n_pairs):
                 lb[p] = lb_try[p]
                 exact[p] = ex_try[p]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +73,8 @@ class ArmCycle:
     """What one cycle did: joints ``q`` (rad) and ``qdot`` (rad/s) applied, tool ``position`` (m,
     base frame), the least certified link clearance ``min_clearance`` (m; inf with no obstacle) and
     the ``link``/``obstacle`` holding it, the fraction ``scale`` of the solver's motion accepted
-    (1: all, 0: refused, the arm stayed) and ``constraints`` (link rows in the qp)."""
+    (1: all, 0: refused, the arm stayed), ``constraints`` (link rows in the qp) and
+    ``tool_clearance`` (m): the least certified clearance of the actual tool point (inf: none)."""
 
     q: NDArray[np.float64]
     qdot: NDArray[np.float64]
@@ -82,3 +84,4 @@ class ArmCycle:
     obstacle: str | None
     scale: float
     constraints: int
+    tool_clearance: float = math.inf

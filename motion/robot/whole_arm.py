@@ -47,10 +47,13 @@ any other pair a carried bound ``lb(q) - D_c > 0``. A refused cycle is halved, u
 ``max_halvings`` times, then the arm stays where it is (q was accepted, so it is safe). By
 induction every commanded configuration, and the straight motion between consecutive ones, keeps
 every link out of every counted obstacle. (A pair already at g <= 0 when an obstacle appears on a
-link may only get out: g(q') - D_c > g(q).) The tool point itself is the generator's: its barrier
-keeps the reference outside, the arm follows it within ``max_tracking_error`` (the link
-constraints can hold the tool off the reference, see below), and ``penetrated`` in the summary is
-checked on the actual tool path.
+link may only get out: g(q') - D_c > g(q).)
+
+The actual tool point is certified in the same halving loop (:mod:`motion.robot.acceptance`: its
+point clearance c and motion bound ``D_tool = rho_tool . |q' - q|`` need ``c(q') > 0`` and
+``c(q) + c(q') - D_tool > 0``), against every 3-D obstacle (keep-outs included), without the links'
+margin: the generator's barrier keeps the *desired* tool out, this the *commanded* one, however far
+the arm lags the generated point (speed limits, links holding it off).
 
 The generator runs on its own state, as with the tool alone; when the arm is held off the
 generated path by the links (tool more than ``resync`` from it), the generator restarts from the
@@ -78,6 +81,7 @@ from motion.avoidance import Obstacle
 from motion.errors import GeneratorError, RobotError
 from motion.generator import Dynamics, Generator, GeneratorOptions
 from motion.robot import arm_kernels as ak
+from motion.robot.acceptance import EVALUATE, guard_evaluate, tool_shapes, tool_speed_bound
 from motion.robot.arm_options import MAX_ROWS, ArmCycle, ArmOptions
 from motion.robot.chain import capsule_ends, joint_frames, tool_kinematics, world_axes
 from motion.robot.clearance import pack_shapes
@@ -128,6 +132,8 @@ class WholeArm:
         # the chain as the acceptance kernel takes it
         self._chain = (robot.chain_parents, robot.chain_placements, robot.chain_axes, robot.capsules.joints,
                        robot.capsules.local)  # fmt: skip
+        self._tool_rho = tool_speed_bound(robot)
+        self._scratch = np.empty_like(self._work)  # joint frames of the tool's evaluation (not the cycle's)
         self._kinematics()
         start = self._pose[:3, 3].copy()
         self.generator = generator or Generator(
@@ -190,6 +196,12 @@ class WholeArm:
         self._pairs = (pk.centers, pk.rotations, pk.semi_axes, pk.exponents, self._reach, self._lb, self._exact,
                        self._normal, self._tpar, self._mask)  # fmt: skip
         self._evaluate()
+        self._tool_ids, tp, t_reach = tool_shapes(self.generator.obstacles)
+        self._tool = (tp.centers, tp.rotations, tp.semi_axes, tp.exponents, t_reach)
+        self._tool_clear = np.full(len(self._tool_ids), np.inf)
+        r = robot
+        guard_evaluate(self.q, r.chain_parents, r.chain_placements, r.chain_axes, self._tool_joint, self._tool_local,
+                       *self._tool, EVALUATE, self._scratch, self._tool_clear)  # fmt: skip
         if reactivate or old_active is None or len(old_active) != pairs:
             # every pair (re-)activated from the current configuration: rho = max(g, g*) + eta
             self._rho[:] = np.maximum(self._lb, self.arm_options.activation) + self.arm_options.eta
@@ -308,6 +320,15 @@ class WholeArm:
     def min_obstacle(self) -> str | None:
         return self._obstacle_ids[self._argmin % len(self._obstacle_ids)] if self._argmin >= 0 else None
 
+    @property
+    def tool_clearance(self) -> float:
+        """Least certified clearance (m) of the actual tool point to any obstacle (inf if none)."""
+        return float(np.min(self._tool_clear)) if len(self._tool_clear) else math.inf
+
+    @property
+    def tool_obstacle(self) -> str | None:
+        return self._tool_ids[int(np.argmin(self._tool_clear))] if len(self._tool_clear) else None
+
     def link_clearances(self) -> NDArray[np.float64]:
         """Certified clearance (L, K) (m) of every capsule to every counted obstacle at the current q."""
         return self.robot.link_clearance(self.q, self._packed)
@@ -355,12 +376,14 @@ class WholeArm:
         # acceptance check below judges the motion actually commanded)
         qdot = np.clip(qdot, (r.lower - self.q) / dt, (r.upper - self.q) / dt)
         scale = 1.0
-        if self._obstacle_ids:
+        if self._obstacle_ids or self._tool_ids:
             scale = ak.accept(
                 self.q, qdot, dt, self.arm_options.max_halvings, *self._chain, r.capsules.radii, r.speed_bound,
                 *self._pairs, self.arm_options.evaluate, self._work, self._zaxes, self._seg,
+                self._tool_joint, self._tool_local, self._tool_rho, *self._tool, self._tool_clear, EVALUATE,
             )  # fmt: skip
-            self._argmin = int(np.argmin(np.where(self._mask > 0, self._lb, np.inf)))
+            if self._obstacle_ids:
+                self._argmin = int(np.argmin(np.where(self._mask > 0, self._lb, np.inf)))
         else:
             self.q += qdot * dt
             self._kinematics()
@@ -390,4 +413,5 @@ class WholeArm:
             self.min_obstacle,
             scale,
             m,
+            self.tool_clearance,
         )

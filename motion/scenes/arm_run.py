@@ -7,6 +7,12 @@ model, and the tool's actual position is recorded. ``penetrated``/``min_level`` 
 actual path. The generator runs on its own state (the paper's simulations): it is the reference;
 the arm's deviation from it is reported as ``max_tracking_error``. The scene's ``robot.orientation``
 picks the CLIK task: "hold" (default) keeps the start orientation, "free" controls the position only.
+The commanded tool point is certified by :class:`motion.robot.acceptance.ToolGuard`: a cycle whose
+straight joint motion could carry the actual tool into an obstacle is halved or refused (the arm
+stays; ``tool_refused``/``tool_halved``), so the tool stays out even where the arm lags the
+generator (joint speed limits). When the guard holds the tool more than ``resync`` (m) off the
+generated point, the generator restarts from the tool (``tool_resyncs``; the paper's measured-state
+initialisation). The links are not certified in this mode (the paper's tool-only avoidance).
 
 The arm's figures are measured on the recorded run after the loop: ``joint_limit_violations``
 (samples outside a range or over a speed limit) and ``min_link_clearance`` (a certified lower bound
@@ -19,7 +25,8 @@ Whole arm (methods ``ppc-arm``, ``ppc-arm-null``, see :mod:`motion.scenes.method
 :class:`motion.robot.whole_arm.WholeArm` runs the generator, the CLIK and the link barriers; every
 recorded configuration has every link's certified clearance above zero (its acceptance check), the
 generator restarts from the tool when the links hold it off the path (``arm_resyncs``), and
-``arm_refused`` counts the cycles the check refused (the arm stayed). The scene's events go to the
+``arm_refused`` counts the cycles the check refused (the arm stayed). The same check certifies the
+actual tool point; ``arm_min_tool_clearance`` (m) is its least certified clearance over the run. The scene's events go to the
 WholeArm, which re-activates the link barriers with the generator's.
 
 Joint space (``"space": "joint"``, e.g. planar2): the generator runs on q directly (obstacles are
@@ -39,7 +46,9 @@ import time as _time
 import numpy as np
 from numpy.typing import NDArray
 
+from motion.errors import GeneratorError
 from motion.generator import GeneratorOptions
+from motion.robot.acceptance import ToolGuard
 from motion.robot.clik import Clik, ClikOptions
 from motion.robot.model import Robot, RobotError, load_robot
 from motion.robot.whole_arm import ArmOptions, WholeArm
@@ -53,6 +62,8 @@ from motion.scenes.summary import TIMED_STEPS
 LOST_TRACKING = 0.05
 # Start given in the scene vs forward kinematics of start_joints_deg: allowed mismatch (m).
 START_TOLERANCE = 1e-3
+# Tool mode: the generator restarts from the tool when the guard holds it this far off (m).
+RESYNC = 0.01
 
 
 def _spec(scene: Scene) -> RobotSpec:
@@ -150,22 +161,30 @@ def simulate_robot(
     events = scheduled_events(scene, steps)
     rec = Recording.allocate(steps, scene.dim, robot.nq)
     p_act = start.copy()
+    guard = None if clik is None else ToolGuard(robot, gen.obstacles, dt=scene.dt)
+    resyncs = 0
     while rec.done < steps:
+        pending = len(events)
         rec.reason = apply_due_events(gen, events, rec.done, scene.dt)
         if rec.reason is not None:
             break
+        if guard is not None and len(events) != pending:
+            guard.set_obstacles(gen.obstacles)
         t0 = _time.perf_counter_ns()
         p_des = gen.position
         gen.step()
         t1 = _time.perf_counter_ns()
         p_next = gen.position
-        if clik is None:  # joint space: the generator drives the joints
+        scale = 1.0
+        if clik is None or guard is None:  # joint space: the generator drives the joints
             qdot = (p_next - q) / scene.dt
             q = p_next
         else:
             # the velocity that lands exactly on the generator's next position (its integrator may
             # subdivide a cycle near a barrier, so use the displacement, not gen.velocity)
-            q, qdot = clik.step(q, p_des, (p_next - p_des) / scene.dt)
+            qdot = clik.velocity(q, p_des, (p_next - p_des) / scene.dt)
+            q, scale = guard.admit(q, qdot)
+            qdot = qdot * scale
         t2 = _time.perf_counter_ns()
         if rec.done < TIMED_STEPS:
             rec.gen_ns.append(t1 - t0)
@@ -173,14 +192,34 @@ def simulate_robot(
         if not math.isfinite(float(q.sum())):  # one sum, not np.all(np.isfinite): this loop runs 1e5 times
             rec.reason = f"t={(rec.done + 1) * scene.dt:.3f} s: joint values became non-finite"
             break
-        p_act = q if clik is None else robot.tool_position(q)
+        p_prev, p_act = p_act, (q if clik is None else robot.tool_position(q))
+        if scale < 1.0 and _resync(gen, p_act, (p_act - p_prev) / scene.dt, RESYNC):
+            resyncs += 1
+            p_next = gen.position
         track = rec.record(p_act, p_next, gen.velocity, q, qdot)
         if clik is not None and track > LOST_TRACKING:
             rec.reason = _lost_reason(robot, clik, q, p_next, track, rec.done * scene.dt)
             break
         if settle and rec.settled(scene, bool(events), gen.velocity):
             break
-    return finish(scene, robot, method, gen, q, rec, steps, {} if clik is None else {"avoid": "tool"})
+    extra = {}
+    if guard is not None:
+        extra = {"avoid": "tool", "tool_refused": guard.refused, "tool_halved": guard.halved,
+                 "tool_resyncs": resyncs}  # fmt: skip
+    return finish(scene, robot, method, gen, q, rec, steps, extra)
+
+
+def _resync(gen, tool: NDArray[np.float64], velocity: NDArray[np.float64], distance: float) -> bool:
+    """Restart the generator from the tool (position m, velocity m/s) when the guard holds it more
+    than ``distance`` (m) off the generated point; False when nearer or the generator refuses."""
+    gap = tool - gen.position
+    if float(gap @ gap) <= distance * distance:
+        return False
+    try:
+        gen.set_state(tool, velocity)
+    except GeneratorError:
+        return False  # the tool is nearer an obstacle than the generator admits: keep its own state
+    return True
 
 
 def _simulate_whole_arm(
@@ -215,6 +254,7 @@ def _simulate_whole_arm(
     events = scheduled_events(scene, steps)
     rec = Recording.allocate(steps, 3, robot.nq)
     least: tuple[float, str | None, str | None, float] = (math.inf, None, None, 0.0)
+    least_tool = math.inf
     while rec.done < steps:
         rec.reason = apply_due_events(arm, events, rec.done, scene.dt)
         if rec.reason is not None:
@@ -224,6 +264,7 @@ def _simulate_whole_arm(
         if rec.done < TIMED_STEPS:
             rec.step_ns.append(_time.perf_counter_ns() - t0)
         rec.record(cycle.position, gen.position, gen.velocity, cycle.q, cycle.qdot)
+        least_tool = min(least_tool, cycle.tool_clearance)
         if cycle.min_clearance < least[0]:
             least = (cycle.min_clearance, cycle.link, cycle.obstacle, rec.done * scene.dt)
         if settle and rec.settled(scene, bool(events), gen.velocity):
@@ -236,6 +277,7 @@ def _simulate_whole_arm(
         "arm_resyncs": arm.resyncs,
         "arm_detours": arm.detours,
         "arm_min_clearance": None if math.isinf(least[0]) else least[0],
+        "arm_min_tool_clearance": None if math.isinf(least_tool) else least_tool,
         "arm_min_clearance_at": None
         if least[1] is None
         else {"link": least[1], "obstacle": least[2], "time": least[3]},

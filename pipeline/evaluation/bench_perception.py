@@ -185,6 +185,14 @@ def report(r: Run, stride: int) -> None:
         + f"; workspace points {[c.workspace for c in covs]}, support {[c.support for c in covs]}, "
         f"noise {[c.noise for c in covs]}; support trusted {[res.table is not None for _, res, _ in r.results]}"
     )
+    exps: dict[float, int] = {}
+    for _, res, _ in r.results:
+        for o in res.objects:
+            exps[float(o.shape.exponent)] = exps.get(float(o.shape.exponent), 0) + 1
+    print(
+        "   exponent m of the object superellipsoids (count): "
+        + (", ".join(f"m={m:g}: {n}" for m, n in sorted(exps.items())) or "none")
+    )
     worst = max(per_object, default=0.0)
     print(
         f"   goal <= {goal:g} ms per frame: {'met' if med <= goal else 'NOT met'} (median {med:.1f} ms); "

@@ -41,7 +41,7 @@ from pipeline.protocol import Keys
 from pipeline.recording import check_spec, merge_recordings, open_recording
 
 # base frame, metres: across the table in front of the arm, beside the objects, 20 cm above the table
-DEFAULT_TARGET = (0.45, -0.35, 0.2)
+DEFAULT_TARGET = (0.45, -0.35, 0.25)  # above the bundled frame's objects, in reach with every link clear
 FIRST_STATE_WAIT = 30.0  # s for the watcher to see the motion node's first state
 STOPPED_GIVE_UP = 5.0  # s of continuous "stopped" after which the run ends (not reached)
 

@@ -6,13 +6,15 @@ import math
 from dataclasses import dataclass, field
 
 from motion.generator import Dynamics, GeneratorOptions
+from motion.robot import ArmOptions
 from pipeline.errors import NodeError
 
 # EE above the table look point, tool pointing down (see docs/protocol.md "Frames")
 DEFAULT_START_DEG = (0.0, -20.0, 0.0, 90.0, 0.0, -70.0, 0.0)
 # the paper's experiment (docs/method.md section 5)
 DEFAULT_DYNAMICS = Dynamics(alpha=10.5, beta=4.0)
-AVOID_MODES = ("tool",)  # "arm" (whole-arm avoidance, motion.robot) plugs in here
+# "arm": every moving link avoids (motion.robot.whole_arm); "tool": the tool point only
+AVOID_MODES = ("arm", "tool")
 
 
 @dataclass(frozen=True)
@@ -33,7 +35,8 @@ class MotionNodeConfig:
     rate: float = 1000.0  # Hz, control cycle
     dynamics: Dynamics = DEFAULT_DYNAMICS
     options: GeneratorOptions = field(default_factory=GeneratorOptions)
-    avoid: str = "tool"
+    avoid: str = "arm"
+    arm_options: ArmOptions = field(default_factory=ArmOptions)  # whole-arm avoidance settings
     hold_timeout: float = 1.0
     wait_for_obstacles: bool = True  # stay still until the first obstacle set arrives
     move_tolerance: float = 0.002  # m, smaller changes of an obstacle are perception noise

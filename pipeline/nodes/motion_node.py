@@ -1,4 +1,6 @@
-"""The motion node: PPC generator + CLIK at a fixed rate (1 kHz) in real time, driven over Zenoh.
+"""The motion node: PPC generator + CLIK at a fixed rate (1 kHz) in real time, driven over Zenoh,
+with every moving link of the arm kept out of every obstacle (``avoid="arm"``, the default:
+:mod:`pipeline.nodes.arm_command`) or the tool point only (``avoid="tool"``).
 
 Inputs (docs/protocol.md): obstacle sets on ``<prefix>/obstacles``, targets on ``<prefix>/target``,
 with ``external`` the robot's joint state on ``<prefix>/joint_state``. Outputs: ``<prefix>/state``
@@ -19,8 +21,11 @@ Phases of the motion, and why each keeps the arm where the method allows it:
 - ``moving``: the generator's point advances one cycle; CLIK receives the point before the step and
   the displacement over the cycle as velocity, exactly as ``ppc simulate`` drives an arm
   (``motion.scenes.arm_run``), so the commanded tool follows the generator's certified states and
-  never a velocity the integrator did not take. Starting to move re-syncs the generator to the
-  measured tool (zero velocity) and holds the measured orientation: no jump, no swing.
+  never a velocity the integrator did not take; with the whole arm, ``WholeArm`` does the same and
+  accepts a cycle only when every link stays out. Starting to move re-syncs the generator to the
+  measured tool (zero velocity) and holds the measured orientation: no jump, no swing. Obstacle
+  and target events go to the whole-arm controller when there is one (``ArmCommand.events``), so
+  its link barriers re-activate with the generator's.
 - ``braking``: a stop or hold condition: the generator's own target is the point where braking
   began (the barrier guarantee holds, every obstacle still avoided) for at most ``brake_time`` s
   or until the tool speed is below ``rest_speed``; then ``rest``.
@@ -48,6 +53,7 @@ from motion.robot.model import RobotError, load_robot
 from pipeline.bus import Bus
 from pipeline.errors import NodeError
 from pipeline.nodes.arm_command import ArmCommand
+from pipeline.nodes.arm_links import LinkMonitor, moving_links
 from pipeline.nodes.deadlines import Deadlines, set_realtime
 from pipeline.nodes.exclusive import DriverClaim
 from pipeline.nodes.intake import Intake
@@ -62,6 +68,9 @@ __all__ = ["DEFAULT_START_DEG", "MotionNode", "MotionNodeConfig", "run_motion_no
 
 PARSE_S_PER_BYTE = 25e-9  # json.loads of a set, measured on this machine under load (0.9 ms for 37 kB)
 KEEP_EVENTS = 100  # generator events kept (the list would grow with every set and target)
+# a whole-arm event (a target, a changed set) holds the GIL ~0.9 ms for 64 obstacles (every link pair
+# re-evaluated): the intake starts one right after a cycle, not in the middle of one
+ARM_EVENT_S = 0.0009
 
 
 class MotionNode:
@@ -80,7 +89,11 @@ class MotionNode:
                 self.robot.check_reachable(config.target, "target")
         except RobotError as exc:
             raise NodeError(str(exc)) from exc
-        self.arm = ArmCommand(self.robot, q0, self.dt, measured=not config.external)
+        self.links = moving_links(self.robot)  # the capsules a joint moves (arm_links docstring)
+        self.arm = ArmCommand(self.robot, q0, self.dt, measured=not config.external, avoid=config.avoid,
+                              links=self.links, arm_options=config.arm_options)  # fmt: skip
+        self.monitor = LinkMonitor(self.links)
+        self.warnings: tuple[str, ...] = ()  # perception's warnings of the latest applied set
         p0 = self.robot.tool_position(q0)
         self.final_target = None if config.target is None else np.asarray(config.target, float)
         try:
@@ -124,12 +137,14 @@ class MotionNode:
             last = self._last_set
         if last is not None:  # obstacles left out for the old target may be fine for the new one
             self._apply_set(last, self.last_latency, 0.0, count=False)
+        if self.arm.whole is not None:
+            self.deadlines.wait_quiet(ARM_EVENT_S)
         with self.lock:
             if self.phase != "moving" or self._problem is not None:
                 self._retarget = True  # the loop re-targets when it moves again
                 return
             try:
-                self.gen.set_target(self.final_target)
+                self.arm.events(self.gen).set_target(self.final_target)
             except GeneratorError as exc:  # inside an accepted obstacle: stop and say so
                 self._problem = str(exc)
 
@@ -138,6 +153,10 @@ class MotionNode:
         and stops the motion (decided on its exact shape: it is not cached with a tolerance)."""
         obstacles = list(msg.obstacles)
         stacked = ObstacleArrays.stack(obstacles, 3) if obstacles else None  # outside the lock
+        if self.arm.whole is not None and self._problem is None:  # (obstacles change on this thread only)
+            current = {o.id: o for o in self.gen.obstacles}
+            if len(current) != len(obstacles) or any(current.get(o.id) is not o for o in obstacles):
+                self.deadlines.wait_quiet(ARM_EVENT_S)
         with self.lock:
             self._last_set = msg
             if count:  # (a re-check for a new target does not make the set newer)
@@ -145,6 +164,9 @@ class MotionNode:
             self.set_seq, self.set_frame, self.last_latency = msg.seq, msg.frame, latency
             self._have_obstacles = True
             self.counts["applied"] += count
+            if msg.warnings != self.warnings:
+                self.warnings = msg.warnings
+                self.recorder.event("warnings", self.report.now(), msg.frame, msg.warnings)
             current = {o.id: o for o in self.gen.obstacles}
             if (
                 self._problem is None
@@ -158,11 +180,12 @@ class MotionNode:
             )
             bad = set(inside) | set(target_inside)
             keep = [o for o in obstacles if o.id not in bad]
+            events = self.arm.events(self.gen)
             if set(hold_inside) - bad:
-                self.gen.set_target(self.gen.position)
+                events.set_target(self.gen.position)
             previous = self._problem
             try:
-                apply_by_id(self.gen, current, keep)
+                apply_by_id(events, current, keep)
                 if inside:
                     self._problem = (
                         f"current position inside obstacle {', '.join(map(repr, inside))} of set {msg.seq}"
@@ -178,6 +201,7 @@ class MotionNode:
             self.counts["stops"] += bool(self._problem and self._problem != previous)
             self.ids = tuple(o.id for o in self.gen.obstacles)
             self.arr = ObstacleArrays.stack(self.gen.obstacles, 3) if self.ids else None
+            self.monitor.set_obstacles(self.gen.obstacles, self.arr)
             self.report.record_set(msg, latency, len(self.ids))
             if len(self.gen.events) > 2 * KEEP_EVENTS:  # the node reports its own events: bounded memory
                 del self.gen.events[:-KEEP_EVENTS]
@@ -218,14 +242,14 @@ class MotionNode:
         if still is None and self.final_target is not None and (self.phase != "moving" or self._retarget):
             if self.phase in ("idle", "rest"):
                 self._resync()
-            try:
-                self.gen.set_target(self.final_target)  # not None: _wanted says "waiting" without one
+            try:  # (final_target is not None: _wanted says "waiting" without one)
+                self.arm.events(self.gen).set_target(self.final_target)
                 self.phase, self._retarget = "moving", False
             except GeneratorError as exc:  # target inside an accepted obstacle
                 self._problem = str(exc)
                 still, detail = "stopped", str(exc)
         if still is not None and self.phase == "moving":
-            self.gen.set_target(self.gen.position)  # brake where we are, every obstacle avoided
+            self.arm.events(self.gen).set_target(self.gen.position)  # brake here, every obstacle avoided
             self.phase, self._brake_since = "braking", now
             self.counts["holds"] += still == "holding"
         status = still
@@ -233,12 +257,13 @@ class MotionNode:
             speed = float(np.linalg.norm(self.ee_velocity))
             if speed < self.config.rest_speed or now - self._brake_since > self.config.brake_time:
                 self.gen.set_state(self.gen.position)  # zero velocity from here on
-                self.gen.set_target(self.gen.position)
+                self.arm.events(self.gen).set_target(self.gen.position)
                 self.phase, self.ee_velocity, self.arm.qdot = "rest", np.zeros(3), np.zeros(self.robot.nq)
             else:
                 status, detail = "holding", f"braking: {detail}"
-        if status is None:
-            status = "reached" if self.gen.status == "reached" else "moving"
+        if status is None:  # (the whole arm's detours are sub-targets of the generator: not reached)
+            final = self.final_target is not None and np.array_equal(self.gen.target, self.final_target)
+            status = "reached" if self.gen.status == "reached" and final else "moving"
             detail = "escaping a local minimum" if self.gen.status == "escaping" else ""
         self.report.set_status(status, detail)
 
@@ -324,6 +349,7 @@ class MotionNode:
         # compile/warm the numba kernels now, not in the first real-time cycles (at rest: no motion)
         self.gen.step()
         self.arm.clik.velocity(self.arm.q, self.gen.position, np.zeros(3))
+        self.arm.warm()
         self.report.publish()
         # what exists now (models, kernels, modules: most of the process) is never collected: a full
         # collection then scans only what messages create, not ~1e6 objects while holding the GIL
@@ -368,6 +394,8 @@ class MotionNode:
                     if cycle >= state_due:  # due cycles skipped while deferred are made up here
                         rep.publish()
                         state_due = cycle + state_every
+                    elif cycle == state_due - 1:  # the links for the next state, not in its own cycle
+                        rep.measure_links()
                     elif cycle % measure_every == 0:
                         rep.measure()
                     if record_every and cycle % record_every == record_every // 2:
@@ -379,7 +407,7 @@ class MotionNode:
             else:  # the intake is applying a set: keep the last joint velocity, catch up next cycle
                 behind += steps
                 self.counts["deferred"] += 1
-                self.arm.q = self.arm.q + self.arm.qdot * (self.dt * steps)
+                self.arm.defer(steps)
             self._command()
             cycle += 1
             if end is not None and now >= end:

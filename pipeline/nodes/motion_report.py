@@ -1,7 +1,11 @@
 """What the motion node tells the world: ``ppc/state``, the recording, and the summary at exit.
 
 ``min_level`` is measured on the arm's tool (the kinematic model driven by the commands, or the
-measured joints with ``external``), not on the generator's point: it is what the arm did. Memory
+measured joints with ``external``), not on the generator's point: it is what the arm did. The
+least link clearance (:class:`pipeline.nodes.arm_links.LinkMonitor`, a certified lower bound) is
+measured on the same joints in the cycle before a state is published and whenever a sample is
+recorded (20 + 50 Hz, ~80 us each), in both avoidance modes; the summary keeps its minimum over those samples and, with the
+whole arm, the least of every control cycle's certified clearance (``min_link_clearance_cycles``). Memory
 is bounded: per-obstacle minimum levels are kept for at most ``MAX_TRACKED`` ids (the lowest
 ones), latencies in fixed rings (:class:`pipeline.nodes.intake.Ring`).
 """
@@ -16,6 +20,7 @@ import numpy as np
 
 import pipeline.recording as rec_paths
 from motion.avoidance import geometry
+from pipeline.nodes.arm_links import LinkClearance
 from pipeline.protocol import ObstacleSet, State
 
 MAX_TRACKED = 1024  # obstacle ids whose minimum level the summary keeps
@@ -32,6 +37,8 @@ class Report:
         self.levels = np.zeros(0)
         self.min_level: dict[str, float] = {}
         self.penetrated = False
+        self.link: LinkClearance | None = None  # the last link measurement
+        self.least_link: LinkClearance | None = None  # the least link clearance measured so far
         self._state_seq = 0
         self._cmd_seq = 0
 
@@ -72,6 +79,16 @@ class Report:
             keep = sorted(self.min_level.items(), key=lambda kv: kv[1])[: MAX_TRACKED // 2]
             self.min_level = dict(keep)
 
+    def measure_links(self) -> None:
+        """Least certified clearance of the (measured) arm's moving links; tracks the minimum."""
+        n = self.node
+        q = n.arm.q if n.arm.measured is None else n.arm.measured
+        self.link = n.monitor.least(q)
+        if self.link is not None and (
+            self.least_link is None or self.link.clearance < self.least_link.clearance
+        ):
+            self.least_link = self.link
+
     def state(self) -> State:
         n, intake = self.node, self.node.intake
         with intake.lock:
@@ -104,10 +121,18 @@ class Report:
             escapes=int(n.gen.escapes),
             loop=n.deadlines.figures(),
             inputs=inputs,
+            avoid=n.config.avoid,
+            min_link_clearance=None if self.link is None else self.link.clearance,
+            min_link_clearance_at=None
+            if self.link is None
+            else {"link": self.link.link, "obstacle": self.link.obstacle},
+            perception_warnings=n.warnings,
         )
 
     def publish(self) -> None:
         self.measure()  # the state says where the arm is now, not at the last measurement
+        if self.link is None:  # (else measured the cycle before: ~80 us, kept out of this one)
+            self.measure_links()
         self._state_seq += 1
         self.state_bytes = self.state().to_bytes()
         self.node.bus.put(self.node.keys.state, self.state_bytes)
@@ -116,7 +141,11 @@ class Report:
         n = self.node
         q = n.arm.q if n.arm.measured is None else n.arm.measured
         speed = float(np.linalg.norm(n.ee_velocity))
-        n.recorder.sample(self.now(), n.set_frame, q.copy(), n.ee.copy(), speed, n.ids, self.levels.copy())
+        self.measure_links()
+        link = math.nan if self.link is None else self.link.clearance
+        n.recorder.sample(
+            self.now(), n.set_frame, q.copy(), n.ee.copy(), speed, n.ids, self.levels.copy(), link
+        )
 
     def summary(self) -> dict[str, Any]:
         n, intake = self.node, self.node.intake
@@ -150,6 +179,13 @@ class Report:
             "gap_faults": n.counts["gap_faults"],
             "deferred_cycles": n.counts["deferred"],
             "escapes": int(n.gen.escapes),
+            "avoid": n.config.avoid,
+            "min_link_clearance": None if self.least_link is None else self.least_link.clearance,
+            "min_link_clearance_at": None
+            if self.least_link is None
+            else {"link": self.least_link.link, "obstacle": self.least_link.obstacle},
+            "min_link_clearance_cycles": n.arm.least_cycle if math.isfinite(n.arm.least_cycle) else None,
+            "perception_warnings": list(n.warnings),
             "duration": time.monotonic() - self.started,
             "realtime": n.realtime,
             **n.deadlines.stats(),

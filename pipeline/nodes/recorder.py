@@ -7,6 +7,7 @@ end-effector path is thinned as it grows, so memory stays bounded on long runs.
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -15,6 +16,7 @@ from numpy.typing import NDArray
 
 import pipeline.recording as rec_paths
 from pipeline.recording import Recording
+from pipeline.recording.paths import PERCEPTION_WARNINGS
 
 PATH_POINTS = 5000  # points of the logged end-effector path
 
@@ -39,9 +41,10 @@ class Recorder:
             self._thread.start()
 
     def sample(self, t: float, frame: int, q: NDArray[np.float64], ee: NDArray[np.float64], speed: float,
-               ids: tuple[str, ...], levels: NDArray[np.float64]) -> None:  # fmt: skip
+               ids: tuple[str, ...], levels: NDArray[np.float64], link: float = math.nan) -> None:  # fmt: skip
+        """One sample of the loop; ``link``: least link clearance (m), NaN when not measured."""
         if self.rec.enabled:
-            self._samples.append((t, frame, q, ee, speed, ids, levels))
+            self._samples.append((t, frame, q, ee, speed, ids, levels, link))
 
     def event(self, kind: str, t: float, frame: int, payload: Any) -> None:
         if self.rec.enabled:
@@ -64,6 +67,11 @@ class Recorder:
                 r.log_status(payload[0], payload[1] or None)
             elif kind == "target":
                 r.log_point(rec_paths.TARGET, payload, color=[255, 60, 60], radius=0.015)
+            elif kind == "warnings":  # perception's warnings of the applied set changed
+                for w in payload:
+                    r.log_text(PERCEPTION_WARNINGS, w, level="WARN")
+                if not payload:
+                    r.log_text(PERCEPTION_WARNINGS, "no perception warnings", level="INFO")
             else:
                 r.log_scalar(*payload)
         if not samples:
@@ -87,6 +95,9 @@ class Recorder:
         lows = [(s[0], float(np.min(s[6])) - 1.0) for s in samples if len(s[6])]
         if lows:
             r.log_scalar_series(rec_paths.CLEARANCE_MIN, [x[0] for x in lows], [x[1] for x in lows])
+        links = [(s[0], s[7]) for s in samples if math.isfinite(s[7])]
+        if links:  # the least link clearance of the arm, m (arm_links.LinkMonitor)
+            r.log_scalar_series(rec_paths.LINK_CLEARANCE, [x[0] for x in links], [x[1] for x in links])
         self._path.extend(ee)
         if len(self._path) > 2 * PATH_POINTS:  # bounded memory on long runs: thin the old part
             self._path = self._path[:-PATH_POINTS:2] + self._path[-PATH_POINTS:]

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from motion.validation import check_keys, number, string, vector
 from pipeline.errors import ProtocolError
+from pipeline.protocol.obstacles import warnings_from_wire
 from pipeline.protocol.wire import SCHEMA, counter, dumps, finite_list, load, optional, table
 
 STATUSES = ("waiting", "moving", "reached", "holding", "stopped", "error")  # "escaping" is "moving" + detail
@@ -92,12 +93,17 @@ class State:
     escapes: int = 0
     loop: dict[str, float] = field(default_factory=dict)  # control loop figures, see LOOP_FIELDS
     inputs: dict[str, int] = field(default_factory=dict)  # message counts, see INPUT_FIELDS
+    avoid: str | None = None  # what avoids obstacles: "arm" (every moving link) or "tool"
+    min_link_clearance: float | None = None  # m, least certified link-obstacle clearance now (None: none)
+    min_link_clearance_at: dict[str, str] | None = None  # {"link", "obstacle"} holding it
+    perception_warnings: tuple[str, ...] = ()  # warnings of the latest applied obstacle set
 
     KIND: ClassVar[str] = "state"
     FIELDS: ClassVar[set[str]] = {
         "schema", "seq", "stamp", "time", "status", "detail", "joint_positions", "ee_position", "ee_velocity",
         "target", "distance_to_target", "obstacles", "obstacle_seq", "obstacle_frame", "min_level", "latency_ms",
-        "rejected", "rejected_by_reason", "last_rejection", "escapes", "loop", "inputs",
+        "rejected", "rejected_by_reason", "last_rejection", "escapes", "loop", "inputs", "avoid",
+        "min_link_clearance", "min_link_clearance_at", "perception_warnings",
     }  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
@@ -127,6 +133,15 @@ class State:
             "escapes": int(self.escapes),
             "loop": {str(n): float(v) for n, v in self.loop.items()},
             "inputs": {str(n): int(v) for n, v in self.inputs.items()},
+            "avoid": self.avoid,
+            "min_link_clearance": None if self.min_link_clearance is None else float(self.min_link_clearance),
+            "min_link_clearance_at": None
+            if self.min_link_clearance_at is None
+            else {
+                "link": str(self.min_link_clearance_at["link"]),
+                "obstacle": str(self.min_link_clearance_at["obstacle"]),
+            },
+            "perception_warnings": list(self.perception_warnings),
         }
 
     def to_bytes(self) -> bytes:
@@ -158,8 +173,24 @@ class State:
             )
         nullable = {
             name: None if d.get(name) is None else number(f"{k}.{name}", d[name], ProtocolError)
-            for name in ("min_level", "latency_ms")
+            for name in ("min_level", "latency_ms", "min_link_clearance")
         }
+        at = d.get("min_link_clearance_at")
+        if at is not None:
+            if not isinstance(at, dict):
+                raise ProtocolError(
+                    f"{k}.min_link_clearance_at: expected an object",
+                    field="min_link_clearance_at",
+                    reason="type",
+                )
+            check_keys(
+                f"{k}.min_link_clearance_at", at, ProtocolError, {"link", "obstacle"}, {"link", "obstacle"}
+            )
+            at = {
+                n: string(f"{k}.min_link_clearance_at.{n}", at[n], ProtocolError, max_len=64)
+                for n in ("link", "obstacle")
+            }
+        avoid = d.get("avoid")
         return cls(
             time=number(f"{k}.time", d["time"], ProtocolError),
             status=status,
@@ -190,6 +221,11 @@ class State:
             escapes=counter(f"{k}.escapes", optional(d, "escapes", 0), 0),
             loop={str(n): number(f"{k}.loop.{n}", v, ProtocolError) for n, v in table(k, d, "loop").items()},
             inputs={str(n): counter(f"{k}.inputs.{n}", v, 0) for n, v in table(k, d, "inputs").items()},
+            avoid=None if avoid is None else string(f"{k}.avoid", avoid, ProtocolError, max_len=16),
+            min_link_clearance_at=at,
+            perception_warnings=warnings_from_wire(
+                f"{k}.perception_warnings", optional(d, "perception_warnings", [])
+            ),
             **nullable,
         )
 

@@ -31,6 +31,7 @@ def test_bench_prints_stages_goal_and_dbscan_ratio(
         "fit per object",
         "goal <= ",
         "safety contract per frame (verified): coverage",
+        "exponent m of the object superellipsoids (count): m=",
         "ground truth",
         "Open3D DBSCAN",
         "faster than DBSCAN",

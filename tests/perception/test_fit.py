@@ -8,7 +8,8 @@ from scipy.spatial import ConvexHull
 
 from motion.superellipsoid import Superellipsoid
 from perception.errors import ConfigError, PerceptionError
-from perception.fit import FitConfig, _maxima, best_cut, fit_object, hull_vertices
+from perception.fit import FitConfig, best_cut, fit_object, hull_vertices
+from perception.scaling import maxima
 
 
 def _box_surface(size, center, n, rng, yaw=0.0):
@@ -175,7 +176,7 @@ def test_a_stack_is_cut_in_three_along_z() -> None:
 def test_only_non_dominated_vertices_can_hold_the_maximum_level() -> None:
     rng = np.random.default_rng(8)
     verts = rng.normal(0, 0.1, (2000, 3))
-    front = _maxima(np.abs(verts), np.argsort(-np.abs(verts[:, 0])))
+    front = maxima(np.abs(verts), np.argsort(-np.abs(verts[:, 0])))
     assert len(front) < len(verts) / 5
     for _ in range(20):
         shape = Superellipsoid(
@@ -209,3 +210,21 @@ def test_non_finite_points_are_refused() -> None:
     with pytest.raises(PerceptionError, match=r"\(k, 3\)"):
         fit_object(np.zeros((10, 2)))
     assert fit_object(np.zeros((0, 3))).parts == []
+
+
+def test_the_exponent_is_the_smallest_containing_shape_rounder_for_a_ball() -> None:
+    rng = np.random.default_rng(11)
+    d = rng.normal(size=(3000, 3))
+    ball = d / np.linalg.norm(d, axis=1)[:, None] * 0.04 + [0.5, 0.0, 0.04]
+    cube = _box_surface([0.08, 0.08, 0.08], [0.5, 0.0, 0.0], 3000, rng)
+    cfg = FitConfig(extend_to_table=False, hidden_depth=False, max_parts=1)
+    assert cfg.exponents == (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)
+    for pts, want in ((ball, 1.0), (cube, 8.0)):
+        part = fit_object(pts, None, cfg).parts[0]
+        assert part.shape.exponent == want
+        # brute force: every candidate m scaled to contain the points is at least as large
+        verts = hull_vertices(pts, cfg.slab)
+        for m in cfg.exponents:
+            trial = Superellipsoid(part.shape.center, part.shape.semi_axes, m, part.shape.rotation)
+            grown = trial.volume() * float(trial.level(verts).max() * (1 + cfg.margin)) ** 3
+            assert part.shape.volume() <= grown * (1 + 1e-6)

@@ -17,6 +17,10 @@ import numpy as np
 from node_peer import TARGET, Peer, motion_argv
 
 SOAK = float(os.environ.get("PPC_SOAK_SECONDS", "60"))
+AVOID = (
+    "--avoid",
+    os.environ.get("PPC_SOAK_AVOID", "arm"),
+)  # what avoids: the whole arm (default) or the tool
 WARMUP = 10.0  # s before the first measurement (imports, numba, first sets)
 
 
@@ -68,7 +72,7 @@ def _window(states: list, t0: float, t1: float, arrivals: list[float]) -> list:
 
 def test_soak_flat_memory_and_deadlines(ports, procs) -> None:
     pm, pt = ports(2)
-    motion = procs.start(*motion_argv(pm, pt, "--target", *map(str, TARGET), "--json"))
+    motion = procs.start(*motion_argv(pm, pt, "--target", *map(str, TARGET), "--json", *AVOID))
     peer = Peer(pt, pm)
     stop = threading.Event()
     pub = threading.Thread(target=load_sets, args=(peer, stop, 64, 100.0, False, 50.0), daemon=True)
@@ -94,7 +98,8 @@ def test_soak_flat_memory_and_deadlines(ports, procs) -> None:
             "cycles": cycles, "missed": missed, "missed_percent": 100 * missed / cycles,
             "sets_applied_per_s": sets / SOAK, "latency_ms_median": summary["latency_ms_median"],
             "latency_ms_p99": summary["latency_ms_p99"], "worst_lateness_ms": last.loop["worst_lateness_ms"],
-            "shed": summary["obstacle_sets_shed"], "stale": summary["obstacle_sets_stale"],
+            "shed": summary["obstacle_sets_shed"], "stale": summary["obstacle_sets_stale"], "avoid": AVOID[1],
+            "deferred": last.inputs.get("deferred_cycles", 0) - first.inputs.get("deferred_cycles", 0),
         }  # fmt: skip
         print("soak:", json.dumps(figures))
         assert rss1 - rss0 < 2048, figures  # flat: < 2 MB over the soak (issue 14 measured ~4 MB/min)
@@ -109,7 +114,9 @@ def test_soak_flat_memory_and_deadlines(ports, procs) -> None:
 
 def test_overload_sheds_and_keeps_its_bounds(ports, procs) -> None:
     pm, pt = ports(2)
-    motion = procs.start(*motion_argv(pm, pt, "--target", *map(str, TARGET), "--json", "--hold-timeout", "0"))
+    motion = procs.start(
+        *motion_argv(pm, pt, "--target", *map(str, TARGET), "--json", "--hold-timeout", "0", *AVOID)
+    )
     peer = Peer(pt, pm)
     stop = threading.Event()
     pub = threading.Thread(target=load_sets, args=(peer, stop, 256, 200.0, True, 0.0), daemon=True)

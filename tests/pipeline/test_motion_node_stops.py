@@ -69,7 +69,10 @@ def test_targets_and_starts_near_a_surface(ports, procs) -> None:
     centre = target - direction * (0.125 + 0.001)  # beyond the target, seen from the start
     ball = Obstacle("ball", shape(centre, [0.125] * 3, 1.0), gain=0.1)
     assert 1.0 < ball.shape.level(target) <= 1.0 + 0.001 / 0.125 + 1e-9
-    motion = procs.start(*motion_argv(pm, pt, "--target", *map(str, TARGET), "--json"))
+    # the tool point's barrier near a surface: with the whole arm the flange housing (a capsule of
+    # radius 0.04 m ending 10 mm behind the tool point) keeps its margin from the ball, and a
+    # target 1 mm from the surface is out of its reach by construction (tested in test_motion_node_arm)
+    motion = procs.start(*motion_argv(pm, pt, "--target", *map(str, TARGET), "--json", "--avoid", "tool"))
     peer = Peer(pt, pm)
     try:
         peer.wait_state(lambda s: s.status == "reached", timeout=40, publish=(ball,))
