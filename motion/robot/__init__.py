@@ -4,6 +4,7 @@ inverse kinematics, whole-arm avoidance (every link kept out of every obstacle),
 configuration-space mapping of a planar arm's obstacles."""
 
 from motion.errors import RobotError
+from motion.robot.acceptance import ToolGuard
 from motion.robot.clik import Clik, ClikInfo, ClikOptions
 from motion.robot.model import LinkCapsules, Robot, available_robots, load_robot, pack_shapes
 from motion.robot.whole_arm import ArmCycle, ArmOptions, WholeArm
@@ -17,6 +18,7 @@ __all__ = [
     "LinkCapsules",
     "Robot",
     "RobotError",
+    "ToolGuard",
     "WholeArm",
     "available_robots",
     "load_robot",

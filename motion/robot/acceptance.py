@@ -250,17 +250,21 @@ class ToolGuard:
                        self._work, self._clear)  # fmt: skip
         self._q = q.copy()
 
-    def admit(self, q: ArrayLike, qdot: ArrayLike) -> tuple[NDArray[np.float64], float]:
-        """(q_next (rad), scale): q + scale qdot dt with the largest scale in {1, 1/2, ...} whose
-        straight joint motion keeps the tool point out of every obstacle (scale 0: stay at q)."""
+    def admit(
+        self, q: ArrayLike, qdot: ArrayLike, span: float | None = None
+    ) -> tuple[NDArray[np.float64], float]:
+        """(q_next (rad), scale): q + scale qdot span with the largest scale in {1, 1/2, ...} whose
+        straight joint motion keeps the tool point out of every obstacle (scale 0: stay at q).
+        ``span`` (s) defaults to dt (several cycles at once after a missed deadline)."""
         q_arr = np.asarray(q, dtype=float)
         qd = np.asarray(qdot, dtype=float)
+        dt = self.dt if span is None else float(span)
         if not self._ids:
-            return q_arr + qd * self.dt, 1.0
+            return q_arr + qd * dt, 1.0
         if self._q is None or not np.array_equal(q_arr, self._q):
             self._evaluate(q_arr)
         out = np.empty_like(q_arr)
-        scale = guard_step(q_arr, qd, self.dt, self.max_halvings, *self._chain, self._tool_joint, self._tool_local,
+        scale = guard_step(q_arr, qd, dt, self.max_halvings, *self._chain, self._tool_joint, self._tool_local,
                            self._rho, *self._shapes, self._clear, self.evaluate, self._work, out)  # fmt: skip
         self._q = out.copy()
         if scale < 1.0:
