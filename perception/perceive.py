@@ -68,9 +68,9 @@ from perception.workspace import (
 
 __all__ = [
     "PerceivedObstacle",
+    "Perceiver",
     "PerceptionConfig",
     "PerceptionResult",
-    "Perceiver",
     "RobotMask",
     "containment",
     "perceive_frame",
@@ -196,7 +196,17 @@ def _support(f: FrameState, config: PerceptionConfig, prior: Plane | None) -> No
         )
     doubt = ""
     try:
-        table: Table | None = find_table(f.z, f.valid, f.intr, f.stride, f.T_given, tcfg, prior)
+        table: Table | None = find_table(
+            f.z,
+            f.valid,
+            f.intr,
+            f.stride,
+            f.T_given,
+            tcfg,
+            prior,
+            slab_band=config.support_tolerance,  # the support band is inside the slab
+            slab_grow=config.segment.support_margin,
+        )
         assert table is not None
         if not table.choice.trusted:
             doubt, table = table.choice.reason, None
@@ -333,7 +343,7 @@ def perceive_frame(
         int(counts[SUPPORT]),
         int(counts[ROBOT]),
         n_noise,
-        int(counts[SLAB] + counts[OBJECT]),
+        int(counts[SUPPORT] + counts[SLAB] + counts[OBJECT]),
         noise_span,
     )
     timings = {

@@ -244,12 +244,13 @@ def containment(result: PerceptionResult, margin: float = 0.0) -> float:
 
 def verify_coverage(result: PerceptionResult) -> Coverage:
     """The contract's figures recomputed from the obstacles in the base frame (not from the
-    fitter's bookkeeping): every point the result counts as covered (inside the slab, or an
-    object's point) is tested against the obstacles; ``covered`` is how many really are inside."""
+    fitter's bookkeeping): every point the result counts as covered (on the support or inside
+    the slab, or an object's point) is tested against the obstacles; ``covered`` is how many really are inside."""
     assert result.grid is not None
     g, cov = result.grid, result.coverage
     covered = 0
-    slab_pix = np.flatnonzero(g.codes.reshape(-1) == SLAB)
+    flat_codes = g.codes.reshape(-1)
+    slab_pix = np.flatnonzero((flat_codes == SLAB) | (flat_codes == SUPPORT))
     if len(slab_pix) and result.table is not None:
         pts = flat_points(g.depth, slab_pix, g.intrinsics, g.stride, result.T_base_camera)
         covered += int(result.table.shape.contains(pts.astype(np.float64)).sum())

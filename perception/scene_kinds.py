@@ -8,7 +8,8 @@ wall with no table, and the crowded table at 1280x720. Rendered with
 :func:`perception.synthetic.render` (the same sensor noise model).
 
 :func:`score` measures, per frame: the fraction of each ground-truth object's observed points
-inside an obstacle (the issue's 99.5 % criterion), the object obstacles' total volume against
+inside an obstacle (the issue's 99.5 % criterion; the table slab holds the support band) and
+the fraction left out as bounded noise, the object obstacles' total volume against
 plain PCA ellipsoids around the points of each perceived object holding one, the pairs of objects 2 cm or more apart that
 share one obstacle (``merged``), and the obstacle volume over the free gaps between them.
 """
@@ -34,6 +35,7 @@ from perception.synthetic import (
     look_at,
     render,
 )
+from perception.workspace import NOISE
 
 HD = Intrinsics(1280, 720, 912.7, 912.7, 639.5, 359.5, 1000.0)
 GAP = 0.02  # m, the free gap between neighbours in the crowded row
@@ -221,7 +223,15 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
         inside = np.zeros(len(pts), dtype=bool)
         for o in result.obstacles:
             inside |= o.shape.contains(pts)
-        per.append({"name": obj.name, "points": len(pts), "inside": float(inside.mean())})
+        noise = (g.codes.reshape(-1)[pix] == NOISE) & ~inside  # left out as bounded noise
+        per.append(
+            {
+                "name": obj.name,
+                "points": len(pts),
+                "inside": float(inside.mean()),
+                "noise": float(noise.mean()),
+            }
+        )
         ids, counts = np.unique(labels.reshape(-1)[pix], return_counts=True)
         owner[k] = int(ids[np.argmax(counts)])
     clusters = {o for o in owner.values() if o > 0}  # the perceived objects holding true ones

@@ -303,19 +303,34 @@ def visible_rect(hull_xy: NDArray[np.float64]) -> tuple[float, float, float, flo
     return float(centre[0]), float(centre[1]), float(angle), float(half[0]), float(half[1])
 
 
-def table_slab(hull_xy: NDArray[np.float64], config: TableConfig) -> Superellipsoid:
-    """The m = 2 slab (table frame): top surface on the plane, centre ``c`` below it.
+def slab_top(config: TableConfig, band: float) -> float:
+    """Height (m) of the table slab's top above the support plane when it contains the support
+    band up to ``band`` above the plane (:func:`table_slab`): 0 without a band."""
+    return 0.0 if band <= 0 else band + config.slab_flatness + 1e-4
 
-    ``visible``: the slab's semi-axes are the visible rectangle's half extents times
-    ``s = (2 / (1 - (1 - flatness/c)^4))^(1/4)``, the factor that keeps the rounded top of an m = 2
-    shape within ``flatness`` of the plane out to the rectangle's corners."""
+
+def table_slab(
+    hull_xy: NDArray[np.float64], config: TableConfig, band: float = 0.0, grow: float = 0.0
+) -> Superellipsoid:
+    """The m = 2 slab (table frame): semi-axis ``c`` thick, centre ``c`` below its top.
+
+    ``visible``: the slab's semi-axes are the visible rectangle's half extents grown by ``grow``
+    times ``s = (2 / (1 - (1 - flatness/c)^4))^(1/4)``, the factor that keeps the rounded top of an
+    m = 2 shape within ``flatness`` of its top out to the rectangle's corners. ``band`` = 0: the
+    top is the plane. ``band`` > 0: the top is ``band + flatness + 0.1 mm`` above the plane, so
+    every point of the grown rectangle at most ``band`` above the plane (and above the bottom) is
+    strictly inside (level <= 1 - 3e-3 at the corners): with ``band`` the support tolerance the
+    support band itself is inside the table obstacle (perception.workspace)."""
     c = config.slab_c
+    flat = config.slab_flatness
+    top = slab_top(config, band)
     cx, cy, angle, hx, hy = visible_rect(hull_xy)
     if config.extent == "paper" or len(hull_xy) < 3:
         a = config.paper_semi_axis
-        return Superellipsoid(np.array([cx, cy, -c]), np.array([a, a, c]), 2.0)
-    s = (2.0 / (1.0 - (1.0 - config.slab_flatness / c) ** 4)) ** 0.25
-    return Superellipsoid(np.array([cx, cy, -c]), np.array([hx * s, hy * s, c]), 2.0, rot_z(angle))
+        return Superellipsoid(np.array([cx, cy, top - c]), np.array([a, a, c]), 2.0)
+    s = (2.0 / (1.0 - (1.0 - flat / c) ** 4)) ** 0.25
+    centre = np.array([cx, cy, top - c])
+    return Superellipsoid(centre, np.array([(hx + grow) * s, (hy + grow) * s, c]), 2.0, rot_z(angle))
 
 
 def refine_on_sample(sample: NDArray[np.float32], plane: Plane, band: float, iterations: int = 2) -> Plane:
@@ -367,11 +382,14 @@ def find_table(
     T_base_camera: NDArray[np.float64] | None,
     config: TableConfig,
     prior: Plane | None = None,
+    slab_band: float = 0.0,
+    slab_grow: float = 0.0,
 ) -> Table:
     """Detect the table in the organised grid depth ``z`` (h, w; metres, every ``stride``-th pixel of
     a camera with intrinsics ``intr``) with mask ``valid``; planes in the camera frame.
 
-    ``prior`` (last frame's plane) is tried as one more hypothesis. Raises :class:`FrameError` when no
+    ``prior`` (last frame's plane) is tried as one more hypothesis; ``slab_band`` and ``slab_grow``
+    (m): see :func:`table_slab`. Raises :class:`FrameError` when no
     up-facing plane has enough support; ``Table.choice.trusted`` is False (with the reason) when
     the chosen plane cannot be trusted as the support (:mod:`perception.support`). (One pass
     through candidates, choice, refinement, region and slab: kept together, a little over 60 lines.)"""
@@ -418,7 +436,7 @@ def find_table(
         T_ct,
         region,
         hull,
-        table_slab(hull, config),
+        table_slab(hull, config, slab_band, slab_grow),
         int(areas[biggest]) * g * g,
         len(merged),
         visible_rect(hull),

@@ -90,7 +90,7 @@ def _classify(
 ) -> NDArray[np.uint8]:
     """Kernel of :func:`classify` (numba, one pass over the pixels: long by design). ``rect``:
     centre x, y, cos, sin of the yaw, half x, y (grown);
-    ``slab``: centre x, y, z, cos, sin of its yaw, semi-axes a, b, c (m = 2), table frame."""
+    ``slab``: centre x, y, z, cos, sin of its yaw, 1/a, 1/b, 1/c (semi-axes, m = 2), table frame."""
     h, w = z.shape
     out = np.zeros((h, w), dtype=np.uint8)
     # a point is d * (fu[j], fv[i], 1): each transformed coordinate is d * (col[j] + row[i]) + t,
@@ -124,16 +124,19 @@ def _classify(
                 dx, dy = tx - rect[0], ty - rect[1]
                 u = dx * rect[2] + dy * rect[3]
                 v = -dx * rect[3] + dy * rect[2]
-                if abs(tz) <= tol and abs(u) <= rect[4] and abs(v) <= rect[5]:
-                    code = 9 if tz > band else 2  # BAND or SUPPORT
-                elif tz < -tol:
+                if tz < -tol or (tz <= tol and abs(u) <= rect[4] and abs(v) <= rect[5]):
+                    # support and slab points pass the slab's own test (margin: float32 depths,
+                    # later checks), so that every one of them is inside the table obstacle
                     dx, dy = tx - slab[0], ty - slab[1]
-                    qa = (dx * slab[3] + dy * slab[4]) / slab[5]
-                    qb = (-dx * slab[4] + dy * slab[3]) / slab[6]
-                    qc = (tz - slab[2]) / slab[7]
+                    qa = (dx * slab[3] + dy * slab[4]) * slab[5]
+                    qb = (-dx * slab[4] + dy * slab[3]) * slab[6]
+                    qc = (tz - slab[2]) * slab[7]
                     qa, qb, qc = qa * qa, qb * qb, qc * qc
-                    if qa * qa + qb * qb + qc * qc <= 1.0 - 1e-6:  # margin: float32 depths, later checks
-                        code = 3  # SLAB
+                    if qa * qa + qb * qb + qc * qc <= 1.0 - 1e-6:
+                        if tz < -tol:
+                            code = 3  # SLAB
+                        else:
+                            code = 9 if tz > band else 2  # BAND or SUPPORT
             if code == 4 and max_tan > 0:
                 zc = z[i, j]
                 if (
@@ -176,7 +179,7 @@ def classify(
         cx, cy, yaw, hx, hy = table.rect
         rect = np.array([cx, cy, np.cos(yaw), np.sin(yaw), hx + margin, hy + margin])
         s = table.slab
-        slab = np.array([*s.center, s.rotation[0, 0], s.rotation[1, 0], *s.semi_axes])
+        slab = np.array([*s.center, s.rotation[0, 0], s.rotation[1, 0], *(1.0 / s.semi_axes)])
     return _classify(
         z,
         valid,
@@ -202,10 +205,10 @@ class Coverage:
 
     valid: int
     outside: int
-    support: int
+    support: int  # on the support surface: inside the table slab, so counted in ``covered`` too
     robot: int
     noise: int
-    covered: int  # inside an obstacle (the table slab or an object's)
+    covered: int  # inside an obstacle (the table slab, support points included, or an object's)
     noise_max_extent: float = 0.0  # m, the largest noise component's bounding-box diagonal
 
     @property
@@ -214,8 +217,8 @@ class Coverage:
 
     @property
     def required(self) -> int:
-        """Workspace points the contract requires inside an obstacle."""
-        return self.workspace - self.support - self.robot - self.noise
+        """Workspace points the contract requires inside an obstacle (the support's included)."""
+        return self.workspace - self.robot - self.noise
 
     @property
     def coverage(self) -> float:
@@ -225,12 +228,8 @@ class Coverage:
         return {
             "workspace_points": self.workspace,
             "covered": self.covered,
-            "excluded": {
-                "outside": self.outside,
-                "support": self.support,
-                "robot": self.robot,
-                "noise": self.noise,
-            },
+            "support": self.support,  # of the covered: on the support surface, inside the slab
+            "excluded": {"outside": self.outside, "robot": self.robot, "noise": self.noise},
             "uncovered": self.required - self.covered,
             "coverage": round(self.coverage, 6),
             "noise_max_extent": round(self.noise_max_extent, 4),

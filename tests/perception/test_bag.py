@@ -24,6 +24,7 @@ from perception.errors import DatasetError
 from perception.folder_writer import import_dataset
 from perception.frames import open_dataset
 from perception.perceive import Perceiver, PerceptionConfig
+from perception.table import TableConfig, slab_top
 
 REPO = Path(__file__).resolve().parents[2]
 UOIS = REPO / "data" / "datasets" / "uois-tabletop"
@@ -579,7 +580,8 @@ def test_self_filter_removes_the_arm_with_the_bag_joint_states(tmp_path: Path) -
     assert result.stats["robot_source"] == "joints" and result.stats["robot_points"] > 3000
     shapes = [o.shape for o in result.obstacles]
     surface = arm_surface(robot, q, per_capsule=600)
-    surface = surface[surface[:, 2] > 0.01]  # the base's bottom rests on the table top
+    # the base's foot stands in the support band, which the table slab contains
+    surface = surface[surface[:, 2] > slab_top(TableConfig(), PerceptionConfig().support_tolerance)]
     inside = np.zeros(len(surface), dtype=bool)
     for s in shapes:
         inside |= s.contains(surface)

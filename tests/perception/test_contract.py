@@ -13,10 +13,17 @@ import cv2
 import numpy as np
 import pytest
 
+from perception.cloud import flat_points
 from perception.frames import open_dataset
-from perception.perceive import Perceiver, PerceptionConfig, perceive_frame, verify_coverage
+from perception.perceive import (
+    Perceiver,
+    PerceptionConfig,
+    PerceptionResult,
+    perceive_frame,
+    verify_coverage,
+)
 from perception.scene_kinds import WALL_ID, crowded_scene, make, pca_ellipsoid_volume, score
-from perception.workspace import Workspace
+from perception.workspace import OUTSIDE, Workspace
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = REPO.parent / "shared" / "data"
@@ -33,9 +40,15 @@ def test_every_kind_is_covered_with_a_trusted_support(kind: str, pose: bool) -> 
     assert abs(res.plane.offset - (r.T_base_camera[2, 3])) < 0.02  # camera height above the table top
     cov = verify_coverage(res)
     assert cov.coverage == 1.0 and cov.covered == res.coverage.covered
+    assert cov.support > 0 and cov.covered >= cov.support  # the support band is inside the slab
     sc = score(res, r, crowded_scene()[1] if kind != "bin" else None)
-    # the only object points outside an obstacle are on the support (within its stated tolerance)
-    assert sc["min_inside"] >= 0.99, sc["objects"]
+    # every object's points are inside an obstacle, the support band included (the table slab
+    # holds it); the only points left out are bounded noise: single pixels of an occluded sliver
+    # (crowded at 640x480: 3 of the flat box's 477 points, 99.37 % inside)
+    for o in sc["objects"]:
+        assert o["inside"] + o["noise"] >= 0.995 and o["inside"] >= 0.99, o
+    if kind != "crowded":
+        assert sc["min_inside"] >= 0.995, sc["objects"]
     assert sc["object_volume"] <= sc["pca_volume"]  # no larger than plain PCA ellipsoids
 
 
@@ -131,15 +144,41 @@ def test_shared_real_frames_are_covered(name: str) -> None:
         if gt.exists():  # instance masks: each object's points (in the workspace) inside an obstacle
             seg = np.asarray(cv2.imread(str(gt), cv2.IMREAD_UNCHANGED))
             assert res.grid is not None
-            labels = res.point_labels()
-            codes = res.grid.codes
-            for k in np.unique(seg[seg > 100]):
-                mine = (seg == k) & res.grid.valid & (codes != 1)  # 1: outside the workspace
-                if mine.sum() < 50:
-                    continue
-                # in an obstacle, or on the support within its tolerance (the contract's exemption);
-                # the rest is bounded noise (measured: at most 0.8 % of an object, m2t2 object 102)
-                assert (labels[mine] >= 0).mean() >= 0.99, (k, (labels[mine] > 0).mean())
+            for k, inside in object_coverage(res, seg).items():
+                # inside an obstacle (the support band is in the table slab); the rest is bounded
+                # noise (measured: m2t2 object 107, 0.12 %)
+                assert inside >= 0.995, (k, inside)
+
+
+def object_coverage(res: PerceptionResult, seg: np.ndarray) -> dict[int, float]:
+    """Per ground-truth instance (labels > 100 of ``seg``): the fraction of its valid depth points
+    in the workspace inside an obstacle (instances with fewer than 50 such points skipped)."""
+    assert res.grid is not None
+    g = res.grid
+    out: dict[int, float] = {}
+    for k in np.unique(seg[:: g.stride, :: g.stride][seg[:: g.stride, :: g.stride] > 100]):
+        mine = (seg[:: g.stride, :: g.stride] == k) & g.valid & (g.codes != OUTSIDE)
+        if mine.sum() < 50:
+            continue
+        pts = flat_points(g.depth, np.flatnonzero(mine), g.intrinsics, g.stride, res.T_base_camera)
+        inside = np.zeros(len(pts), dtype=bool)
+        for o in res.obstacles:
+            inside |= o.shape.contains(pts.astype(np.float64))
+        out[int(k)] = float(inside.mean())
+    return out
+
+
+@needs_shared
+def test_every_m2t2_object_is_covered_with_the_support_band() -> None:
+    """The flat cable on the table (object 106, within 4 mm of it) and every other object of the
+    real frame: at least 99.5 % of its points inside an obstacle."""
+    root = SHARED / "m2t2-robot-in-view"
+    seg = np.asarray(cv2.imread(str(root / "gt" / "000000-seg.png"), cv2.IMREAD_UNCHANGED))
+    res = Perceiver().perceive(open_dataset(root).read(0))
+    cover = object_coverage(res, seg)
+    assert set(cover) == set(range(101, 113)), sorted(cover)
+    assert min(cover.values()) >= 0.995, cover
+    assert cover[106] >= 0.999  # the cable: 75 % when the support band was exempt
 
 
 def _ppc(*args: str) -> subprocess.CompletedProcess[str]:

@@ -13,6 +13,7 @@ from perception.errors import FrameError
 from perception.frames import RGBDFrame, open_dataset
 from perception.perceive import Perceiver, PerceptionConfig, containment, perceive_frame, verify_coverage
 from perception.synthetic import evaluate, load_ground_truth
+from perception.table import TableConfig, slab_top
 
 UOIS = Path(__file__).resolve().parents[2] / "data" / "datasets" / "uois-tabletop"
 
@@ -38,7 +39,9 @@ def test_paper_scene_against_ground_truth(paper_dir: Path) -> None:
         assert r.pose_source == "given"
         assert r.table is not None
         assert r.table.label == "table" and r.table.shape.exponent == 2.0
-        assert abs(r.table.shape.center[2] + 0.1) < 0.01  # slab centre 0.1 m below the table top (z = 0)
+        # slab centre 0.1 m below its top, which is the support band's top (17 mm above the plane z = 0)
+        top = slab_top(TableConfig(), PerceptionConfig().support_tolerance)
+        assert abs(r.table.shape.center[2] - (top - 0.1)) < 0.01
         ids.append(sorted(o.id for o in r.objects))
     assert ids[0] == ids[1]  # static scene: the same ids
 

@@ -18,7 +18,7 @@ from perception.cloud import flat_points
 from perception.errors import ConfigError, DatasetError
 from perception.frames import open_dataset
 from perception.geometry import invert
-from perception.perceive import Perceiver
+from perception.perceive import Perceiver, PerceptionConfig
 from perception.self_filter import (
     SelfFilter,
     SelfFilterConfig,
@@ -36,7 +36,11 @@ from perception.synthetic_arm import (
     held_mesh,
     write_arm_dataset,
 )
+from perception.table import TableConfig, slab_top
 from perception.workspace import ROBOT
+
+# the table slab's top: it contains the support band, where the base's foot stands (m, base z)
+FOOT = slab_top(TableConfig(), PerceptionConfig().support_tolerance)
 
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"
 M2T2 = SHARED / "m2t2-robot-in-view"
@@ -160,7 +164,7 @@ def test_arm_with_joints_is_never_inside_an_obstacle(robot, arm_frame) -> None:
     assert not [w for w in result.warnings if "robot" in w]
     shapes = [o.shape for o in result.obstacles]
     surface = arm_surface(robot, q, per_capsule=600)
-    surface = surface[surface[:, 2] > 0.01]  # the base's bottom rests on the table top (the support)
+    surface = surface[surface[:, 2] > FOOT]  # the base's bottom rests on the table top (the support)
     assert not _inside_any(shapes, surface).any(), "an obstacle contains the arm's surface"
     assert not _inside_any(shapes, robot.tool_position(q)[None]).any(), "an obstacle contains the tool"
     box = held_mesh(robot, q, HELD)
@@ -169,7 +173,7 @@ def test_arm_with_joints_is_never_inside_an_obstacle(robot, arm_frame) -> None:
     assert len(held) > 1000 and not _inside_any(shapes, held).any(), "seen points of the held box remain"
     seen = _pixel_points(frame, instances, result, ROBOT_INSTANCE)
     seen = seen[points_in_capsules(seen, robot.link_segments(q), robot.capsules.radii + 0.01)]
-    seen = seen[seen[:, 2] > 0.01]  # (noisy readings of the base's foot dip into the table slab)
+    seen = seen[seen[:, 2] > FOOT]  # (noisy readings of the base's foot dip into the table slab)
     assert len(seen) > 3000 and not _inside_any(shapes, seen).any(), "seen points of the arm remain"
     for k in range(len(paper_scene().objects)):  # every object stays covered
         pts = _pixel_points(frame, instances, result, 2 + k)
@@ -196,7 +200,7 @@ def test_arm_in_view_without_joints_is_warned_about_not_stopped(robot, arm_frame
     base = robot.link_segments(q)[:2]
     shapes = [o.shape for o in result.obstacles]
     seen = _pixel_points(frame, instances, result, ROBOT_INSTANCE)
-    on_base = points_in_capsules(seen, base, robot.capsules.radii[:2]) & (seen[:, 2] > 0.01)
+    on_base = points_in_capsules(seen, base, robot.capsules.radii[:2]) & (seen[:, 2] > FOOT)
     assert on_base.sum() > 500 and not _inside_any(shapes, seen[on_base]).any()
 
 
@@ -216,7 +220,7 @@ def test_no_camera_pose_uses_the_robot_pose_on_the_table(robot, tmp_path) -> Non
     result = perceive_filtered(Perceiver(), frame, SelfFilter(SelfFilterConfig(robot_pose=pose)))
     assert result.pose_source == "table" and result.stats["robot_points"] > 3000
     surface = arm_surface(robot, q)
-    surface = surface[surface[:, 2] > 0.01] @ T_table_base[:3, :3].T + T_table_base[:3, 3]
+    surface = surface[surface[:, 2] > FOOT] @ T_table_base[:3, :3].T + T_table_base[:3, 3]
     assert not _inside_any([o.shape for o in result.obstacles], surface).any()
 
 
@@ -243,6 +247,7 @@ def test_m2t2_robot_in_view_warned_and_held_sphere_removed() -> None:
     assert result.stats["robot_source"] == "tool"
     assert any("in view" in w for w in result.warnings)  # the arm itself is still not removed
     g = result.grid
+    assert g is not None
     flat = np.flatnonzero(g.valid)
     pts = flat_points(g.depth, flat, g.intrinsics, g.stride, result.T_base_camera).astype(float)
     near = np.linalg.norm(pts - ee[:3, 3], axis=1) < radius
