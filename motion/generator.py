@@ -381,7 +381,7 @@ class Generator:
         par = np.zeros((k, 8))
         par[:, kernels.PAR_W] = 1.0
         par[:, kernels.PAR_ACTIVE] = 1.0
-        par[:, kernels.PAR_GAP_OFF] = np.inf
+        par[:, kernels.PAR_GAP_OFF] = 0.0
         if previous is not None:
             par[: len(previous)] = previous[:k]
         par[:, kernels.PAR_M] = self._arr.exponent
@@ -406,7 +406,7 @@ class Generator:
             self._gain[idx] = self._arr.gain[idx] * gain_scale
             self._weight[idx] = 1.0
             self._active[idx] = 1.0
-            self._par[idx, kernels.PAR_GAP_OFF] = np.inf
+            self._par[idx, kernels.PAR_GAP_OFF] = 0.0
         self._refresh()
 
     def _refresh(self) -> bool:

@@ -7,7 +7,9 @@ Data layout (K obstacles in R^n), packed so a call unboxes few arguments:
   between calls; ``refresh`` recomputes it after any event).
 - ``C`` (K, n) centres, ``A`` (K, n) semi-axes, ``R`` (K, n, n) rotations (obstacle to world).
 - ``par`` (K, 8): columns ``PAR_*`` below (exponent, gain, eta, gT, rho, fade weight, clearance at
-  deactivation, active flag).
+  deactivation (inactive; kept on re-activation, the rule then waits for the point to be back out
+  at min(it, the re-activation clearance); 0 after an event),
+  active flag).
 - ``here`` (K, n + 2): columns ``HERE_*``: per obstacle at p, the level L = h^(1/2m),
   a_max gap |grad L|^2 (the braking limit, squared and scaled so that no root is needed) and
   grad L (n columns); cached like u, for the segment certificate and the speed envelope.
@@ -259,7 +261,11 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
     """After an accepted cycle: minimum levels, deactivation of obstacles left behind (the
     paper's rule, or a fade while it holds) and re-activation of inactive obstacles approached
     closer than the re-activation clearance and than half their clearance at deactivation
-    (hysteresis, so an obstacle passed closely does not flicker on and off)."""
+    (hysteresis, so an obstacle passed closely does not flicker on and off). A re-activated
+    obstacle keeps that clearance in PAR_GAP_OFF and the rule may deactivate it again only once
+    the point is back out at it (or at the re-activation clearance, if smaller): otherwise, with a bounded acceleration the barrier turns the
+    velocity outward only just, the rule fires at once at about the same clearance, and each
+    flicker halves it until the point rests on the surface of an inactive obstacle."""
     K, n = C.shape
     p, v, target = state[0], state[1], state[2]
     mode = cfg[CFG_MODE]
@@ -283,7 +289,11 @@ def _events(state, C, par, cfg, geo, offset, normal, min_level, counters):
             ds = 0.0  # |f (p - c) + c - pT|: target to the surface point on the ray
             for j in range(n):
                 ds += (f * offset[i, j] + C[i, j] - target[j]) ** 2
-            rule = ndotv > 0.0 and dist_t < math.sqrt(ds)
+            rule = (
+                ndotv > 0.0
+                and dist_t < math.sqrt(ds)
+                and g >= min(par[i, PAR_GAP_OFF], cfg[CFG_REACTIVATE_GAP])
+            )
             if mode == 1.0:
                 if rule:
                     par[i, PAR_ACTIVE] = 0.0

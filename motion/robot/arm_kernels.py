@@ -26,8 +26,9 @@ from motion.robot.chain import capsule_ends, joint_frames, point_jacobian, world
 from motion.robot.clearance import pair_witness, sphere_bound
 
 # cfg layout (float64 array) shared by the kernels
-CFG_GSTAR, CFG_ETA, CFG_GAIN, CFG_RATE, CFG_MARGIN, CFG_EVAL, CFG_MAXREP = range(7)
-CFG_SIZE = 7
+CFG_GSTAR, CFG_ETA, CFG_GAIN, CFG_RATE, CFG_MARGIN, CFG_EVAL, CFG_MAXREP, CFG_TOOL_ZONE = range(8)
+CFG_SIZE = 8
+APPROACH = 5.0  # the final approach, in tool zones (link_terms)
 
 
 @numba.njit(cache=True)
@@ -63,6 +64,25 @@ def evaluate_pairs(
 
 
 @numba.njit(cache=True)
+def near_tool(seg, radii, c, tool, zone):  # pragma: no cover - numba
+    """Factor in [0, 1] on capsule c's margin and repulsion: 0 while the capsule's surface is
+    within ``zone`` (m) of ``tool`` (3,), rising linearly to 1 at 2 zone (a capsule whose distance
+    changes with q sees no jump in its constraint); 1 when zone <= 0."""
+    if zone <= 0.0:
+        return 1.0
+    dd, wa, num = 0.0, 0.0, 0.0
+    for r in range(3):
+        e = seg[c, 1, r] - seg[c, 0, r]
+        dd += e * e
+        num += (tool[r] - seg[c, 0, r]) * e
+    t = min(max(num / dd, 0.0), 1.0) if dd > 1e-18 else 0.0
+    for r in range(3):
+        x = seg[c, 0, r] + t * (seg[c, 1, r] - seg[c, 0, r]) - tool[r]
+        wa += x * x
+    return min(max((math.sqrt(wa) - radii[c]) / zone - 1.0, 0.0), 1.0)
+
+
+@numba.njit(cache=True)
 def link_terms(
     seg,
     cap_joints,
@@ -78,6 +98,9 @@ def link_terms(
     active,
     rho,
     cfg,
+    radii,
+    tool,
+    target,
     rows,
     b,
     z,
@@ -86,8 +109,13 @@ def link_terms(
     pairs does activation, the constraint rows and the repulsion, to stay within the cycle budget).
 
     For each exactly evaluated pair within ``CFG_EVAL``: a = n^T J_x (the gradient of the certified
-    bound, x the witness point); constraint row ``a qdot >= -rate (g - margin)``; and, while the pair
-    is active and g < g*, the one-sided PPC repulsion ``z += -gain xi dT/deps a`` (norm capped).
+    bound, x the witness point); constraint row ``a qdot >= -rate (g - margin s_c)``; and, while the
+    pair is active and g < g*, the one-sided PPC repulsion ``z += -s_c gain xi dT/deps a`` (norm
+    capped); s_c = :func:`near_tool` of the distance (m) from the tool point ``tool`` (3,) to
+    capsule c's surface (``radii``) now: a capsule next to the tool point may come as near a
+    surface as the tool itself (ArmOptions.tool_zone), only on the final approach (the tool
+    within APPROACH tool zones of ``target``): elsewhere a capsule pressed to zero clearance
+    leaves the acceptance check no room and the arm sticks to the surface.
     Activation: a pair approached below g* is (re-)activated with rho = max(g, g*) + eta; an active
     pair beyond its band (g >= rho) is deactivated (left behind). Returns the number of rows."""
     n = z.shape[0]
@@ -95,6 +123,11 @@ def link_terms(
     x = np.empty(3)
     gstar, eta = cfg[CFG_GSTAR], cfg[CFG_ETA]
     m = 0
+    # the final approach: the tool within APPROACH tool zones of its target
+    left = 0.0
+    for r in range(3):
+        left += (tool[r] - target[r]) ** 2
+    approach = math.sqrt(left) < APPROACH * cfg[CFG_TOOL_ZONE]
     for p in range(lb.shape[0]):
         if mask[p] == 0:
             continue
@@ -114,14 +147,15 @@ def link_terms(
         point_jacobian(x, cap_joints[c], ancestors, work, zaxes, jx)
         for j in range(n):
             rows[m, j] = normal[p, 0] * jx[0, j] + normal[p, 1] * jx[1, j] + normal[p, 2] * jx[2, j]
-        b[m] = -cfg[CFG_RATE] * (g - cfg[CFG_MARGIN])
+        near = near_tool(seg, radii, c, tool, cfg[CFG_TOOL_ZONE]) if approach else 1.0
+        b[m] = -cfg[CFG_RATE] * (g - cfg[CFG_MARGIN] * near)
         if active[p] > 0.5 and g < gstar:
             eps = g - gstar
             upper = rho[p] - gstar
             gg = max(g, 1e-6)
             xi = math.log((gg / gstar) / (1.0 - eps / upper))
             dxi = 1.0 / gg + 1.0 / (upper - eps)
-            coef = -cfg[CFG_GAIN] * xi * dxi
+            coef = -cfg[CFG_GAIN] * near * xi * dxi
             for j in range(n):
                 z[j] += coef * rows[m, j]
         m += 1

@@ -23,7 +23,17 @@ class ArmOptions:
     below which a pair is evaluated exactly and constrained; ``max_repulsion`` (rad/s) caps the
     repulsion; ``mu`` the qp metric's null-space weight (small: the links move the arm in the task's null space
     first; too small and a redundant arm spins through wide self-motions into its joint limits); ``max_halvings`` of a refused cycle;
-    ``resync`` (m) tool-to-generator distance above which the generator restarts from the tool."""
+    ``resync`` (m) tool-to-generator distance above which the generator restarts from the tool.
+
+    ``tool_zone`` (m): on the final approach (the tool within 5 tool zones of its target), a
+    capsule whose surface is within ``tool_zone`` of the tool point has no qp margin and no
+    repulsion, and its full ones from twice that on (linear between;
+    :func:`motion.robot.arm_kernels.near_tool`); a stall such a capsule holds with the target
+    within ``tool_zone`` of the same obstacle brings no detour. The LWR4+ flange housing ends
+    10 mm behind the tool point: with the full margin it held the tool about 1 cm off targets
+    near a surface. Only the qp's shaping changes: every cycle is still accepted only with every
+    capsule's certified clearance > 0, and the tool point is certified on its own
+    (:mod:`motion.robot.acceptance`). 0 keeps the full margin and repulsion everywhere."""
 
     solver: str = "qp"
     activation: float = 0.08
@@ -40,6 +50,7 @@ class ArmOptions:
     stall_progress: float = 0.005
     detour: float = 0.15
     max_detours: int = 8
+    tool_zone: float = 0.02
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
@@ -59,6 +70,7 @@ class ArmOptions:
             number(f"arm.{name}", getattr(self, name), RobotError, positive=True)
         number("arm.mu", self.mu, RobotError, positive=True)
         number("arm.margin", self.margin, RobotError, minimum=0.0, maximum=self.activation - 1e-9)
+        number("arm.tool_zone", self.tool_zone, RobotError, minimum=0.0)
         if self.evaluate < self.activation:
             raise RobotError(
                 f"arm.evaluate: must be >= activation ({self.activation}), got {self.evaluate!r}"
