@@ -26,7 +26,7 @@ def _box(lo: NDArray[np.float64], hi: NDArray[np.float64], i: int, floor: float)
     return max(hi[i, 0] - lo[i, 0], floor) * max(hi[i, 1] - lo[i, 1], floor) * max(hi[i, 2] - lo[i, 2], floor)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # long: the cut search over axes and positions in one compiled pass
 def _best_cut(
     local: NDArray[np.float64],
     orders: NDArray[np.intp],

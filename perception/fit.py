@@ -292,6 +292,7 @@ def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tu
     return Superellipsoid.trusted(R @ mid, half * scale, exps[best], R), scale
 
 
+# long: the fit of one object as the sequence docs/perception.md describes, step by step
 def fit_object(
     points: NDArray[np.floating],
     view_xy: NDArray[np.float64] | None = None,

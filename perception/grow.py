@@ -114,7 +114,7 @@ def _bfs(
     return tail
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # long: the growth over the pixel grid in one compiled pass
 def _grow(
     labels: NDArray[np.int32],
     order: NDArray[np.intp],

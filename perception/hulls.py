@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from perception.geometry import monotone_chain
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # long: per-slab hulls in one compiled pass over the points
 def _slab_hulls(
     points: NDArray[np.floating], ids: NDArray[np.intp], slab: float, nslab: int, w: float
 ) -> NDArray[np.float64]:

@@ -148,6 +148,7 @@ class PerceptionResult:
         self.object_centres = {mapping[o]: c for o, c in self.object_centres.items()}
 
 
+# long: assembles every field of the result in one place
 def build_result(
     frame: RGBDFrame,
     f: FrameState,

@@ -139,7 +139,7 @@ def _join(parent: NDArray[np.int32], a: int, b: int) -> None:
         parent[ra] = rb
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # long: connected components over the pixel grid in one compiled pass
 def _label(
     mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float
 ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:

@@ -200,6 +200,7 @@ def _scene_meshes(scene: Scene) -> list[tuple[Any, int, tuple[int, int, int]]]:
     return meshes
 
 
+# long: the ray-casting setup and one pass over the hits
 def render(
     scene: Scene,
     intr: Intrinsics,
@@ -355,6 +356,7 @@ def load_ground_truth(root: str | Path) -> GroundTruth:
     return GroundTruth(objects, np.asarray(data["T_base_camera"], float), root, data)
 
 
+# long: every ground-truth figure of a frame in one place
 def evaluate(
     result: Any,
     gt: GroundTruth,

@@ -374,6 +374,7 @@ def candidate_planes(
     return merged
 
 
+# long: candidate planes, their scores and the choice, in the order docs/perception.md gives
 def find_table(
     z: NDArray[np.float32],
     valid: NDArray[np.bool_],

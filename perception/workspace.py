@@ -70,7 +70,7 @@ class Workspace:
         return [*self.lo, *self.hi]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True)  # long: every pixel classified in one compiled pass
 def _classify(
     z: NDArray[np.float32],
     valid: NDArray[np.bool_],

@@ -82,7 +82,7 @@ def near_tool(seg, radii, c, tool, zone):  # pragma: no cover - numba
     return min(max((math.sqrt(wa) - radii[c]) / zone - 1.0, 0.0), 1.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True)  # long: one compiled pass over the capsule-obstacle pairs
 def link_terms(
     seg,
     cap_joints,
@@ -249,7 +249,7 @@ def project_qp(task_jac, mu, rows, b, m, qdot, iterations):  # pragma: no cover 
     return worst
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True)  # long: the acceptance loop (halvings x pairs) compiled as one kernel
 def accept(
     q,
     qdot,
@@ -382,3 +382,18 @@ def accept(
     capsule_ends(work, cap_joints, cap_local, seg)
     world_axes(work, axes, zaxes)
     return 0.0
+
+
+def limit_rows(
+    q: np.ndarray, lower: np.ndarray, upper: np.ndarray, dt: float, rows: np.ndarray, b: np.ndarray, m: int
+) -> int:
+    """Append qp rows (``rows[m:]``, ``b[m:]``) keeping the joints within 0.1 rad of a limit inside
+    their ranges (rad, s); returns the new row count (at most MAX_ROWS rows)."""
+    for j in np.flatnonzero((q - lower < 0.1) | (upper - q < 0.1)):
+        for sign, bound in ((1.0, (lower[j] - q[j]) / dt), (-1.0, (q[j] - upper[j]) / dt)):
+            if m < rows.shape[0]:
+                rows[m] = 0.0
+                rows[m, j] = sign
+                b[m] = bound
+                m += 1
+    return m

@@ -148,7 +148,7 @@ def _support(
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True)  # long: the nested clearance search of one pair, compiled as one kernel
 def _pair_clearance(
     e1: NDArray[np.float64],
     e2: NDArray[np.float64],

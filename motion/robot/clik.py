@@ -323,7 +323,7 @@ def _cholesky_apply_inverse(low, b, x):  # pragma: no cover - numba
         x[i] = s / low[i, i]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True)  # long: damped least squares with limit saturation in one compiled kernel
 def _dls(jac, task, q, lower, upper, vmax, dt, gains, evec, qdot, info, z_extra):  # pragma: no cover - numba
     """Damped least squares for the task ``jac`` (m, n) qdot = ``task`` (m,) with null-space
     joint-limit avoidance, saturation of joints at their position limits (task re-solved by the

@@ -81,10 +81,10 @@ from motion.avoidance import Obstacle
 from motion.errors import GeneratorError, RobotError
 from motion.generator import Dynamics, Generator, GeneratorOptions
 from motion.robot import arm_kernels as ak
-from motion.robot.acceptance import EVALUATE, guard_evaluate, tool_shapes, tool_speed_bound
+from motion.robot.acceptance import EVALUATE, guard_evaluate, tool_speed_bound
+from motion.robot.arm_obstacles import Stack, rewrite_rows, stack_obstacles
 from motion.robot.arm_options import MAX_ROWS, ArmCycle, ArmOptions
 from motion.robot.chain import capsule_ends, joint_frames, tool_kinematics, world_axes
-from motion.robot.clearance import pack_shapes
 from motion.robot.clik import Clik, ClikOptions
 from motion.robot.model import Robot
 
@@ -148,6 +148,7 @@ class WholeArm:
             a.evaluate,
         )
         self._cfg[ak.CFG_MAXREP] = a.max_repulsion
+        self._cfg[ak.CFG_TOOL_ZONE] = a.tool_zone
         self._rows = np.empty((MAX_ROWS, n))
         self._b = np.empty(MAX_ROWS)
         self._z = np.zeros(n)
@@ -171,18 +172,30 @@ class WholeArm:
 
     # -- obstacles and events ------------------------------------------------------------------
     def _sync_obstacles(self, reactivate: bool) -> None:
-        """Restack the link obstacles from the generator's and re-evaluate every pair at q."""
+        """Restack the link obstacles from the generator's and re-evaluate every pair at q.
+
+        Stacked in one vectorised pass (~130 us for 64 obstacles; per-obstacle Python cost ~0.8 ms
+        on the node's 1 kHz thread); a few moved obstacles only have their rows rewritten
+        (:func:`motion.robot.arm_obstacles.rewrite_rows`), and nothing is restacked while the generator holds the very same
+        obstacle objects as at the last sync (a target change, a detour, a restart)."""
         robot = self.robot
-        counted = [
-            o
-            for o in self.generator.obstacles
-            if o.shape.dim == 3 and o.shape.level(robot.reach_center) >= 1.0
-        ]
-        self._obstacle_ids = [o.id for o in counted]
-        k = len(counted)
-        self._packed = pack_shapes([o.shape for o in counted])
-        self._reach = np.array([float(np.linalg.norm(o.shape.semi_axes)) for o in counted]).reshape(k)
-        pairs = len(robot.capsules) * k
+        obstacles = self.generator.obstacles
+        synced: list[Obstacle] | None = getattr(self, "_synced", None)
+        moved = None if synced is None or len(synced) != len(obstacles) else [
+            i for i, (a, b) in enumerate(zip(synced, obstacles)) if a is not b
+        ]  # fmt: skip
+        if (
+            moved
+            and synced is not None
+            and len(moved) <= 4
+            and rewrite_rows(self._stack, synced, obstacles, moved, robot.reach_center)
+        ):
+            self._synced = obstacles
+        elif moved is None or moved:
+            self._synced = obstacles
+            self._stack: Stack = stack_obstacles(obstacles, robot.reach_center)
+            self._obstacle_ids, self._packed, self._reach, self._tool_ids, self._tool, _ = self._stack
+        pairs = len(robot.capsules) * len(self._obstacle_ids)
         old_active = getattr(self, "_active", None)
         self._lb = np.full(pairs, -np.inf)
         self._exact = np.zeros(pairs, dtype=np.int64)
@@ -196,8 +209,6 @@ class WholeArm:
         self._pairs = (pk.centers, pk.rotations, pk.semi_axes, pk.exponents, self._reach, self._lb, self._exact,
                        self._normal, self._tpar, self._mask)  # fmt: skip
         self._evaluate()
-        self._tool_ids, tp, t_reach = tool_shapes(self.generator.obstacles)
-        self._tool = (tp.centers, tp.rotations, tp.semi_axes, tp.exponents, t_reach)
         self._tool_clear = np.full(len(self._tool_ids), np.inf)
         r = robot
         guard_evaluate(self.q, r.chain_parents, r.chain_placements, r.chain_axes, self._tool_joint, self._tool_local,
@@ -206,6 +217,23 @@ class WholeArm:
             # every pair (re-)activated from the current configuration: rho = max(g, g*) + eta
             self._rho[:] = np.maximum(self._lb, self.arm_options.activation) + self.arm_options.eta
             self._active[:] = (self._lb < self._rho).astype(float)
+
+    def set_joints(self, q: ArrayLike) -> None:
+        """Restart from the measured joints ``q`` (rad) on the same generator, as a new controller
+        there would (the generator's state is the caller's, ``Generator.set_state``): kinematics at
+        q, every pair re-activated, any detour dropped. ~50 us instead of ~0.9 ms for a new
+        controller. RobotError if a link is inside or on an obstacle at q (the arm must not start)."""
+        self.q = self.robot.check_joints(q, "q").copy()
+        self._kinematics()
+        self._target = np.array(self.generator.target, dtype=float)
+        self._sub, self._detour_left = None, self.arm_options.max_detours
+        self._watch = (self._cycle, math.inf)
+        self._sync_obstacles(reactivate=True)
+        if self._obstacle_ids and self.min_clearance <= 0.0:
+            raise RobotError(
+                f"start: link {self.min_link} is inside or on obstacle {self.min_obstacle!r} "
+                f"(certified clearance {self.min_clearance:.4f} m)"
+            )
 
     def _evaluate(self) -> None:
         self._argmin = ak.evaluate_pairs(
@@ -224,18 +252,6 @@ class WholeArm:
         """The final target (m, base frame); a detour sub-target is the generator's meanwhile."""
         return self._target.copy()
 
-    def _limit_rows(self, m: int) -> int:
-        """Append qp rows keeping the joints within 0.1 rad of a limit inside their ranges."""
-        r, q, dt = self.robot, self.q, self.dt
-        for j in np.flatnonzero((q - r.lower < 0.1) | (r.upper - q < 0.1)):
-            for sign, bound in ((1.0, (r.lower[j] - q[j]) / dt), (-1.0, (q[j] - r.upper[j]) / dt)):
-                if m < MAX_ROWS:
-                    self._rows[m] = 0.0
-                    self._rows[m, j] = sign
-                    self._b[m] = bound
-                    m += 1
-        return m
-
     def _watch_stall(self, constrained: bool) -> None:
         """Detour logic of the module docstring, looked at every ``stall_time``."""
         a = self.arm_options
@@ -252,13 +268,25 @@ class WholeArm:
             else:
                 return
         elif constrained and self._detour_left > 0 and self._argmin >= 0 and dist > 0.01:
-            if self._watch[1] - dist < a.stall_progress:
+            if self._watch[1] - dist < a.stall_progress and not self._held_at_target(tool):
                 sub = tool + a.detour * self._normal[self._argmin]
                 if self._retarget(sub):
                     self._sub = sub
                     self._detour_left -= 1
                     self.detours += 1
         self._watch = (self._cycle, dist)
+
+    def _held_at_target(self, tool: NDArray[np.float64]) -> bool:
+        """The blocking capsule is beside the tool point and the target within ``tool_zone`` of
+        the same obstacle (ArmOptions.tool_zone): the tool is held at the surface it must reach,
+        where a detour only takes it away."""
+        zone, k = self.arm_options.tool_zone, self._argmin % len(self._obstacle_ids)
+        capsule = self._argmin // len(self._obstacle_ids)
+        if ak.near_tool(self._seg, self.robot.capsules.radii, capsule, tool, zone) >= 1.0:
+            return False
+        shape = next(o.shape for o in self.generator.obstacles if o.id == self._obstacle_ids[k])
+        offset = float(np.linalg.norm(self._target - shape.center))
+        return offset * (1.0 - 1.0 / float(shape.level(self._target))) < zone
 
     def _retarget(self, target: NDArray[np.float64]) -> bool:
         """Send the generator to ``target``; False if it refuses (the target is inside an obstacle)."""
@@ -359,6 +387,9 @@ class WholeArm:
                 self._active,
                 self._rho,
                 self._cfg,
+                r.capsules.radii,
+                self._pose[:3, 3],
+                self._target,
                 self._rows,
                 self._b,
                 self._z,
@@ -367,7 +398,7 @@ class WholeArm:
             self._jac, self._pose[:3, 3], self._pose[:3, :3], self.q, p_des, v_des, self._z
         )
         if m and self.arm_options.solver == "qp":
-            m = self._limit_rows(m)
+            m = ak.limit_rows(self.q, self.robot.lower, self.robot.upper, self.dt, self._rows, self._b, m)
             ak.project_qp(self._jac[: self._rows_task], self.arm_options.mu, self._rows, self._b, m, qdot, 30)
             over = float(np.max(np.abs(qdot) / self._vmax))
             if over > 1.0:

@@ -121,6 +121,7 @@ def _prepare(scene: Scene) -> tuple[Robot, NDArray[np.float64]]:
     return robot, q0
 
 
+# long: the arm run reads top to bottom (setup, event loop, summary); its parts are the helpers below
 def simulate_robot(
     scene: Scene,
     method: str = "ppc",

@@ -8,6 +8,7 @@ import argparse
 HELP = "run the motion node: PPC generator + whole-arm avoidance + CLIK at 1 kHz, over Zenoh"
 
 
+# long: argument declarations only
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from pipeline.nodes.process import add_node_arguments
 
@@ -93,6 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_node_arguments(parser)
 
 
+# long: option checks then the node start, in order
 def run(args: argparse.Namespace) -> int:
     import sys
 
@@ -100,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.bus import BusError, bus_from_args
     from pipeline.errors import NodeError
     from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
-    from pipeline.nodes.motion_node import run_motion_node
+    from pipeline.nodes.motion_run import run_motion_node
     from pipeline.nodes.process import stop_on_signals, write_summary
     from pipeline.protocol import ProtocolError
     from pipeline.recording import RecordingError, open_recording

@@ -62,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_node_arguments(parser)
 
 
+# long: option checks then the node start, in order
 def run(args: argparse.Namespace) -> int:
     import math
     import sys

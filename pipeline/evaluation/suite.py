@@ -275,4 +275,4 @@ def write_suite(out_dir: str | Path, n: int, seed: int = 0) -> list[Path]:
     return paths
 
 
-__all__ = ["KINDS", "EvaluationError", "free_path_exists", "frame", "random_scene", "write_suite"]
+__all__ = ["KINDS", "EvaluationError", "frame", "free_path_exists", "random_scene", "write_suite"]

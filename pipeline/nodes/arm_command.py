@@ -13,9 +13,10 @@ Whole arm (``avoid="arm"``, the default). A :class:`motion.robot.whole_arm.Whole
 own generator (same barriers, same events) runs the generator, the CLIK and the link barriers; its
 acceptance check admits a cycle only when every moving link's certified clearance to every link
 obstacle stays above zero over the whole cycle, so every command, and the straight joint motion
-between consecutive commands, keeps every link out (see its module docstring). It is built afresh
-from the measured joints whenever the motion (re)starts (:meth:`ArmCommand.resync`): a link
-already inside an obstacle then refuses the start. While the node's intake holds the lock (an
+between consecutive commands, keeps every link out (see its module docstring). It is built once
+and restarted at the measured joints whenever the motion (re)starts (:meth:`ArmCommand.resync`,
+``WholeArm.set_joints``: ~50 us instead of ~0.9 ms on the loop thread): a link already inside an
+obstacle then refuses the start. While the node's intake holds the lock (an
 obstacle set being applied), the command is held where it is (:meth:`ArmCommand.defer`): the last
 accepted configuration is safe, an extrapolated one is not certified. After a missed deadline at
 most ``CATCH_UP`` cycles are stepped (the motion then lags real time a little: slower, as safe).
@@ -61,6 +62,7 @@ class ArmCommand:
         self.links = links if links is not None else robot
         self.arm_options = arm_options or ArmOptions()
         self.whole: WholeArm | None = None  # the whole-arm controller of the current motion
+        self._controller: WholeArm | None = None  # the same, kept between motions (on the node's generator)
         self.least_cycle = np.inf  # m, least certified link clearance of any whole-arm cycle so far
 
     def warm(self) -> None:
@@ -101,15 +103,18 @@ class ArmCommand:
             return f"measured tool position refused: {exc}"
         if self.avoid != "arm":
             return None
-        self.whole = None  # events go to the generator until the new controller is up
-        try:  # ~1 ms for 64 obstacles (every pair evaluated), once per start of a motion
-            whole = WholeArm(
-                self.links, self.q, gen.target, dt=self.dt, generator=gen, arm_options=self.arm_options
-            )
+        self.whole = None  # events go to the generator until the controller is up again
+        try:  # built once (~0.2 ms for 64 obstacles), then restarted at q (~50 us: set_joints)
+            if self._controller is None or self._controller.generator is not gen:
+                self._controller = WholeArm(
+                    self.links, self.q, gen.target, dt=self.dt, generator=gen, arm_options=self.arm_options
+                )
+            else:
+                self._controller.set_joints(self.q)
         except (RobotError, GeneratorError) as exc:
             return f"the arm cannot start: {exc}"
-        whole.clik.orientation = rotation
-        self.whole = whole
+        self._controller.clik.orientation = rotation
+        self.whole = self._controller
         return None
 
     def follow(self, gen: Generator, steps: int) -> tuple[NDArray[np.float64], float]:

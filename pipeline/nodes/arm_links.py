@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from motion.avoidance import Obstacle, ObstacleArrays, geometry
 from motion.robot import LinkCapsules, Robot
-from motion.robot.clearance import capsule_clearance, pack_shapes
+from motion.robot.clearance import PackedShapes, capsule_clearance
 
 NEAR = 0.15  # m: pairs whose sphere bound is below this are evaluated exactly
 
@@ -71,23 +71,25 @@ class LinkMonitor:
     def __init__(self, robot: Robot, near: float = NEAR) -> None:
         self.robot = robot  # with moving links only (see moving_links)
         self.near = near
-        self._ids: tuple[str, ...] = ()
-        self._shapes: list = []
-        self._centers = np.zeros((0, 3))
-        self._reach = np.zeros(0)
+        self.set_obstacles((), None)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle], stacked: ObstacleArrays | None) -> None:
-        """The obstacles now applied (``stacked``: the same, stacked, or None when empty)."""
+        """The obstacles now applied (``stacked``: the same, stacked in 3-D, or None when empty);
+        taken from the stacked arrays (~30 us for 64, no per-obstacle Python)."""
         if stacked is None or not obstacles:
-            self._ids, self._shapes = (), []
-            self._centers, self._reach = np.zeros((0, 3)), np.zeros(0)
+            self._ids: tuple[str, ...] = ()
+            self._shapes = PackedShapes(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.ones((0, 3)), np.ones(0))
+            self._reach = np.zeros(0)
             return
-        shoulder = 1.0 / geometry(stacked, self.robot.reach_center).f  # levels at the shoulder
-        counted = [o for o, lv in zip(obstacles, shoulder) if lv >= 1.0 and o.shape.dim == 3]
-        self._ids = tuple(o.id for o in counted)
-        self._shapes = [o.shape for o in counted]
-        self._centers = np.array([s.center for s in self._shapes]).reshape(-1, 3)
-        self._reach = np.array([float(np.linalg.norm(s.semi_axes)) for s in self._shapes])
+        counted = 1.0 / geometry(stacked, self.robot.reach_center).f >= 1.0  # not around the shoulder
+        self._ids = tuple(o.id for o, c in zip(obstacles, counted) if c)
+        self._shapes = PackedShapes(
+            stacked.center[counted],
+            stacked.rotation[counted],
+            stacked.semi_axes[counted],
+            stacked.exponent[counted],
+        )
+        self._reach = np.sqrt(np.sum(self._shapes.semi_axes**2, axis=1))  # bounding radius |semi_axes|
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -99,12 +101,15 @@ class LinkMonitor:
             return None
         seg = self.robot.link_segments(q)  # (L, 2, 3)
         mid, half = 0.5 * (seg[:, 0] + seg[:, 1]), 0.5 * np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
-        dist = np.linalg.norm(mid[:, None, :] - self._centers[None, :, :], axis=2)
+        dist = np.linalg.norm(mid[:, None, :] - self._shapes.centers[None, :, :], axis=2)
         bound = dist - half[:, None] - self.robot.capsules.radii[:, None] - self._reach[None, :]
         near = np.flatnonzero(np.min(bound, axis=0) < self.near)
         if near.size:
+            sh = self._shapes
             exact = capsule_clearance(
-                seg, self.robot.capsules.radii, pack_shapes([self._shapes[k] for k in near])
+                seg,
+                self.robot.capsules.radii,
+                PackedShapes(sh.centers[near], sh.rotations[near], sh.semi_axes[near], sh.exponents[near]),
             )
             bound[:, near] = exact
         i, k = np.unravel_index(int(np.argmin(bound)), bound.shape)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 
 import numpy as np
@@ -33,6 +34,8 @@ class Deadlines:
         self.skipped = 0  # periods skipped to catch up
         self.worst_lateness = 0.0  # s, since start
         self.between = True  # the loop is between two cycles (its work done, waiting for the next)
+        self._idle = threading.Event()  # set while between cycles: other threads wait on it, not poll
+        self._idle.set()
 
     def wait(self) -> None:
         """Sleep until the next scheduled start."""
@@ -47,6 +50,7 @@ class Deadlines:
                 time.sleep(0)
         now = time.perf_counter()
         self.between = False
+        self._idle.clear()
         late = now - self.next
         i = self.cycles % self._lateness.size
         self._lateness[i] = late
@@ -60,6 +64,7 @@ class Deadlines:
         now = time.perf_counter()
         self.between = True
         self.next += self.period
+        self._idle.set()
         if now <= self.next:
             return 1
         self.missed += 1
@@ -71,13 +76,20 @@ class Deadlines:
     def wait_quiet(self, need: float, max_wait: float = 0.003) -> None:
         """From another thread, before a long call that holds the GIL (``json.loads`` of a large
         set): wait, at most ``max_wait`` s, until the loop is between cycles with ``need`` s (capped
-        at 80 % of a period) before its next start, so that the call does not delay a cycle."""
+        at 80 % of a period) before its next start, so that the call does not delay a cycle. The
+        wait blocks on an event the loop sets at the end of each cycle (no polling: a thread that
+        wakes every 50 us to look takes the GIL from the loop as often)."""
         need = min(need, 0.8 * self.period)
         end = time.perf_counter() + max_wait
-        while time.perf_counter() < end:
-            if self.between and self.next - time.perf_counter() >= need:
+        while True:
+            left = end - time.perf_counter()
+            if left <= 0 or not self._idle.wait(left):
                 return
-            time.sleep(0.00005)
+            slack = self.next - time.perf_counter()
+            if slack >= need:
+                return
+            # too little of this window is left: sleep past the loop's next start, then wait for its end
+            time.sleep(max(0.0, min(slack, end - time.perf_counter())) + 0.00002)
 
     def _recent(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Lateness and start times of the last ``n`` cycles, oldest first."""
@@ -89,7 +101,8 @@ class Deadlines:
     def figures(self, recent: int = 1000) -> dict[str, float]:
         """What ``ppc/state`` carries as ``loop`` (ms, counts): cheap enough for every state."""
         late, starts = self._recent(recent)
-        period = float(np.mean(np.diff(starts))) if starts.size > 1 else self.period
+        # (the loop's thread, 20 Hz: O(1) and one partition, not np.mean(np.diff) and np.percentile)
+        period = float(starts[-1] - starts[0]) / (starts.size - 1) if starts.size > 1 else self.period
         return {
             "rate_hz": 1.0 / self.period,
             "period_ms": period * 1e3,
@@ -97,7 +110,7 @@ class Deadlines:
             "missed_deadlines": float(self.missed),
             "missed_fraction": self.missed / max(self.cycles, 1),
             "worst_lateness_ms": self.worst_lateness * 1e3,
-            "lateness_ms_p99": float(np.percentile(late, 99)) * 1e3 if late.size else 0.0,
+            "lateness_ms_p99": _quantile(late, 0.99) * 1e3 if late.size else 0.0,
         }
 
     def stats(self) -> dict[str, float]:
@@ -116,6 +129,15 @@ class Deadlines:
             "period_jitter_us_median": float(np.median(jitter)),
             "period_jitter_us_p99": float(np.percentile(jitter, 99)),
         }
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    """``np.percentile(x, 100 q)`` (linear interpolation) by one partition: ~5x cheaper."""
+    pos = q * (x.size - 1)
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, x.size - 1)
+    part = np.partition(x, (lo, hi))
+    return float(part[lo] + (pos - lo) * (part[hi] - part[lo]))
 
 
 def set_realtime(priority: int) -> bool:

@@ -8,9 +8,12 @@ with ``external`` the robot's joint state on ``<prefix>/joint_state``. Outputs: 
 (the target being pursued), ``<prefix>/joint_command`` every cycle with ``external``.
 
 Threads: Zenoh's callbacks fill the :class:`~pipeline.nodes.intake.Intake`; its thread decodes the
-newest obstacle set and applies it under ``lock``; the control loop (the caller's thread) takes the
-lock without waiting: when the intake holds it, the cycle still sends its command, continuing the
-last joint velocity, and the generator catches up on the next cycle (real time is kept). The
+newest obstacle set and applies it under ``lock``, each long step started right after a cycle
+(:meth:`Deadlines.wait_quiet`); the control loop (the caller's thread) takes the lock without
+waiting: when the intake holds it, the cycle still sends its command, continuing the last joint
+velocity, and the generator catches up on the next cycle (real time is kept). (Applying on the
+loop's own thread between cycles was measured worse: a changed 64-obstacle set costs 0.9-2 ms
+there, more than one period's slack, 7-8 % missed deadlines against 0.8-1.9 %.) The
 loop runs at SCHED_FIFO priority 10 where allowed, the intake and Zenoh's callbacks at 5 (a thread
 preempted by another process while it holds the GIL would stall the loop), large sets are parsed
 between two cycles, and the objects existing at start are frozen out of the garbage collector.
@@ -64,13 +67,18 @@ from pipeline.nodes.recorder import Recorder
 from pipeline.protocol import JointCommand, ObstacleSet, Target
 from pipeline.recording import Recording
 
-__all__ = ["DEFAULT_START_DEG", "MotionNode", "MotionNodeConfig", "run_motion_node"]
+__all__ = ["DEFAULT_START_DEG", "MotionNode", "MotionNodeConfig"]
 
 PARSE_S_PER_BYTE = 25e-9  # json.loads of a set, measured on this machine under load (0.9 ms for 37 kB)
 KEEP_EVENTS = 100  # generator events kept (the list would grow with every set and target)
-# a whole-arm event (a target, a changed set) holds the GIL ~0.9 ms for 64 obstacles (every link pair
-# re-evaluated): the intake starts one right after a cycle, not in the middle of one
-ARM_EVENT_S = 0.0009
+# what applying holds the GIL for, 64 obstacles, this machine: a changed set ~0.6-0.9 ms (the generator
+# restacks and re-activates, the whole arm restacks its link pairs vectorised), a target ~0.3 ms, an
+# unchanged set or the bookkeeping ~0.1 ms. Every piece, however short, starts right after a cycle with
+# that much time before the next (a piece overlapping the loop's wake-up delays it by up to the switch
+# interval: measured, most missed deadlines were such overlaps)
+ARM_EVENT_S = 0.0006
+TARGET_EVENT_S = 0.0004
+QUICK_S = 0.00015
 
 
 class MotionNode:
@@ -129,16 +137,16 @@ class MotionNode:
 
     # -- inputs (intake thread) ---------------------------------------------------------------------
     def _apply_target(self, msg: Target) -> None:
-        """A new target: the set is re-checked against it, then the generator re-targeted here (the
-        re-activation of every obstacle costs ~0.5 ms for 64: not on the control thread)."""
+        """A new target: the set is re-checked against it, then the generator re-targeted here (not
+        on the control thread)."""
+        self.deadlines.wait_quiet(QUICK_S)
         with self.lock:
             self.final_target = msg.position.copy()
             self.recorder.event("target", self.report.now(), self.set_frame, self.final_target)
             last = self._last_set
         if last is not None:  # obstacles left out for the old target may be fine for the new one
             self._apply_set(last, self.last_latency, 0.0, count=False)
-        if self.arm.whole is not None:
-            self.deadlines.wait_quiet(ARM_EVENT_S)
+        self.deadlines.wait_quiet(TARGET_EVENT_S)
         with self.lock:
             if self.phase != "moving" or self._problem is not None:
                 self._retarget = True  # the loop re-targets when it moves again
@@ -152,11 +160,14 @@ class MotionNode:
         """Apply a set by id; an obstacle containing the current point or the target is left out
         and stops the motion (decided on its exact shape: it is not cached with a tolerance)."""
         obstacles = list(msg.obstacles)
-        stacked = ObstacleArrays.stack(obstacles, 3) if obstacles else None  # outside the lock
-        if self.arm.whole is not None and self._problem is None:  # (obstacles change on this thread only)
-            current = {o.id: o for o in self.gen.obstacles}
-            if len(current) != len(obstacles) or any(current.get(o.id) is not o for o in obstacles):
-                self.deadlines.wait_quiet(ARM_EVENT_S)
+        current = {o.id: o for o in self.gen.obstacles}  # (obstacles change on this thread only)
+        change = len(current) != len(obstacles) or any(current.get(o.id) is not o for o in obstacles)
+        stacked = None
+        if change or self._problem is not None:  # (stacked outside the lock, then between two cycles)
+            stacked = ObstacleArrays.stack(obstacles, 3) if obstacles else None
+            self.deadlines.wait_quiet(ARM_EVENT_S)
+        else:
+            self.deadlines.wait_quiet(QUICK_S)
         with self.lock:
             self._last_set = msg
             if count:  # (a re-check for a new target does not make the set newer)
@@ -174,6 +185,8 @@ class MotionNode:
                 and all(current.get(o.id) is o for o in obstacles)
             ):
                 return  # the same obstacles (or only noise): the generator keeps what it has
+            if stacked is None and obstacles:  # (a problem arose meanwhile: decided on the exact shapes)
+                stacked = ObstacleArrays.stack(obstacles, 3)
             hold = None if self.phase == "moving" else self.gen.target  # the hold point must stay outside too
             inside, target_inside, hold_inside = containing(
                 obstacles, stacked, self.gen.position, self.final_target, hold
@@ -199,9 +212,11 @@ class MotionNode:
             except GeneratorError as exc:  # e.g. on a surface by rounding: refused as a whole, keep running
                 self._problem = f"obstacle set {msg.seq} refused: {exc}"
             self.counts["stops"] += bool(self._problem and self._problem != previous)
-            self.ids = tuple(o.id for o in self.gen.obstacles)
-            self.arr = ObstacleArrays.stack(self.gen.obstacles, 3) if self.ids else None
-            self.monitor.set_obstacles(self.gen.obstacles, self.arr)
+            applied = self.gen.obstacles
+            self.ids = tuple(o.id for o in applied)
+            as_sent = len(applied) == len(obstacles) and all(x is y for x, y in zip(applied, obstacles))
+            self.arr = stacked if as_sent else ObstacleArrays.stack(applied, 3) if applied else None
+            self.monitor.set_obstacles(applied, self.arr)
             self.report.record_set(msg, latency, len(self.ids))
             if len(self.gen.events) > 2 * KEEP_EVENTS:  # the node reports its own events: bounded memory
                 del self.gen.events[:-KEEP_EVENTS]
@@ -423,27 +438,3 @@ class MotionNode:
             rep.publish()
         self.recorder.close()
         return rep.summary()
-
-
-def run_motion_node(
-    bus: Bus, recording: Recording, config: MotionNodeConfig, stop: threading.Event | None = None
-) -> dict[str, Any]:
-    """Build, start and run a node until ``stop`` (or duration/reached); returns its summary."""
-    stop = stop or threading.Event()
-    node = MotionNode(bus, recording, config)
-    node.start()
-    # Python threads (Zenoh's callbacks, the intake) share the GIL: a short switch interval lets the
-    # loop thread take it back within ~0.2 ms instead of the default 5 ms.
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(0.0002)
-    try:
-        summary = node.run(stop)
-    finally:
-        sys.setswitchinterval(old)
-    if node.claim.lost.is_set():  # two nodes started at once: this, the younger, gave way
-        raise NodeError(
-            f"prefix {bus.keys.prefix!r} is already driven by another motion node ({node.claim.rival})"
-        )
-    if recording.enabled:
-        recording.log_summary(summary)
-    return summary

@@ -147,6 +147,7 @@ class State:
     def to_bytes(self) -> bytes:
         return dumps(self.KIND, self.to_dict())
 
+    # long: one field check per line
     @classmethod
     def from_bytes(cls, payload: bytes | str) -> State:
         k = cls.KIND

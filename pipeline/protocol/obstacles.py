@@ -183,6 +183,7 @@ class ObstacleSet:
             head["warnings"] = list(self.warnings)
         return dumps(self.KIND, head)[:-1] + b',"obstacles":' + obstacles + b"}"
 
+    # long: one field check per line
     @classmethod
     def from_bytes(
         cls,

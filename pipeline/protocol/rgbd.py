@@ -101,6 +101,7 @@ class RGBDMessage:
             (header, color.tobytes(), depth.astype(depth.dtype.newbyteorder("<"), copy=False).tobytes())
         )
 
+    # long: one header field check per line
     @classmethod
     def from_bytes(cls, payload: bytes | bytearray | memoryview) -> RGBDMessage:
         k = cls.KIND

@@ -76,13 +76,15 @@ def test_random_sets_across_the_ranges(ports, procs) -> None:
                 sent["rejected"] += 1
             peer.bus.put("ppc/obstacles", msg.encode())
             sent["n"] += 1
-            time.sleep(0.004)
+            time.sleep(0.01)  # 100 sets/s: the rate the node sustains without shedding (docs/protocol.md)
 
         send()
         time.sleep(1.0)
         seen = peer.states[-1].seq
         st_ = peer.wait_state(lambda s: s.seq > seen)
         assert motion.poll() is None, "the node died"
+        # every set was read (none shed unread), so every malformed one was rejected and counted
+        assert st_.inputs.get("obstacle_sets_shed", 0) == 0, st_.inputs
         assert st_.rejected == sent["rejected"], (st_.rejected_by_reason, st_.last_rejection)
         assert set(st_.rejected_by_reason) <= {"value", "type", "nonfinite"}
         assert st_.inputs.get("intake_errors", 0) == 0 and "internal error" not in st_.detail
