@@ -6,17 +6,40 @@ unorganised cloud. A camera-frame point is ``z * (fu[col], fv[row], 1)`` with pe
 ray factors (:func:`rays`), so the stages read depths and rays and build points only for the pixels
 they use (a sample for the table, the objects' pixels); :func:`backproject` builds the whole grid for
 display.
+
+:func:`keep_freed_memory` tunes the C allocator once per process: a frame's stages allocate
+image-sized arrays (megabytes each) that glibc by default returns to the system when freed and
+maps afresh on the next frame, so every frame pays a page fault per 4 kB page it writes; on a
+virtual machine that was most of the cost of the pixel kernels (a 3.7 MB array: 2.4 ms of
+faults against 0.1 ms of work).
 """
 
 from __future__ import annotations
 
-from functools import lru_cache
+import ctypes
+import sys
+from functools import cache, lru_cache
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from perception.frames import Intrinsics
+
+
+@cache
+def keep_freed_memory() -> bool:
+    """Keep freed memory in the process's heap for reuse (glibc ``mallopt``: no trimming, no
+    separate mapping below 256 MB), once per process; the heap then stays at its peak (tens of
+    megabytes for perception). Returns whether it applied (False off glibc: nothing changes)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+        return bool(libc.mallopt(m_trim_threshold, 1 << 28) and libc.mallopt(m_mmap_threshold, 1 << 28))
+    except (OSError, AttributeError):  # not glibc (musl): its allocator behaves otherwise
+        return False
 
 
 @lru_cache(maxsize=8)

@@ -9,13 +9,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from perception.cloud import flat_points
+from motion.superellipsoid import Superellipsoid
+from perception.cloud import flat_points, rays
+from perception.footprint import split_components
 from perception.frames import Intrinsics
-from perception.geometry import centroid, in_convex_hull, invert
-from perception.grow import boxes, grow
-from perception.segment import SegmentConfig, Segments, segment, split_footprint
+from perception.geometry import in_convex_hull, invert
+from perception.grow import boxes, grow, move_components, nearest_component, stats
+from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
-from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, SUPPORT
+from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,10 @@ class ClusterOptions:
     small_points: int  # fewer points: one box (perception.fit.fit_box)
     rest_height: float  # a standing cluster lower than this is boxed down to the table
     noise_extent: float  # noise spans at most this
+    noise_attach: float = 0.01  # m: a noise piece this close to a component's point joins it
+    noise_cell: float = 0.015  # m: noise outside every obstacle gets one box per cube this size ...
+    noise_boxes: int = 48  # ... at most this many boxes a frame
+    margin: float = 0.05  # the fit's margin: a joined noise point keeps it (level * (1 + margin) <= 1)
 
 
 @dataclass
@@ -73,10 +79,39 @@ def components(
     scfg = opts.segment
     first = segment(codes == CANDIDATE, f.z, scfg)
     # the band pixels no object took become SUPPORT (exempt)
-    segs, left = grow(first, small_labels(f, first, opts), codes, GRAZING, BAND, SUPPORT, f.z)
+    small = small_labels(f, first, opts)
+    segs, left, left_at = grow(first, small, codes, CANDIDATE, GRAZING, BAND, SUPPORT, f.z)
+    rest = segment(left, f.z, scfg, left_at)
+    segs, rest = attach_noise(f, codes, segs, rest, opts)
     clusters, n_noise, span = groups(f, codes, segs, opts)
-    more, n_noise2, span2 = groups(f, codes, segment(left, f.z, scfg), opts)
+    more, n_noise2, span2 = groups(f, codes, rest, opts)
     return clusters + more, n_noise + n_noise2, max(span, span2)
+
+
+def attach_noise(
+    f: FrameState, codes: NDArray[np.uint8], segs: Segments, rest: Segments, opts: ClusterOptions
+) -> tuple[Segments, Segments]:
+    """The pieces of ``rest`` that would be noise and lie within ``noise_attach`` of a point of a
+    grown component of ``segs`` join the nearest such component as loose points (GRAZING: contained by
+    its fit, no part in its shape search): a face seen edge-on leaves single pixels a few
+    millimetres off its object, which are its points. The radius is half the 2 cm free gap the
+    obstacles must leave between neighbours, so two neighbours cannot close a gap between them
+    with such pieces, and a piece on one neighbour's face (>= the gap from the other) joins its own.
+    Returns (segs with the pieces, rest without them)."""
+    if opts.noise_attach <= 0 or len(rest.counts) <= 1 or len(segs.counts) <= 1:
+        return segs, rest
+    noisy = small_labels(f, rest, opts)
+    if not noisy.any():
+        return segs, rest
+    fu, fv = rays(f.intr, f.stride)
+    focal = max(f.intr.fx, f.intr.fy) / f.stride
+    target = nearest_component(segs.labels, rest, noisy, f.z, fu, fv, focal, opts.noise_attach)
+    if not (target > 0).any():
+        return segs, rest
+    moved = rest.order[np.repeat(target > 0, rest.counts[1:])]
+    codes.reshape(-1)[moved] = GRAZING
+    rest, segs = move_components(rest, segs, target)
+    return segs, rest
 
 
 def small_labels(f: FrameState, segs: Segments, opts: ClusterOptions) -> NDArray[np.bool_]:
@@ -109,79 +144,155 @@ def groups(
         return [], 0, 0.0
     T_fit_camera = invert(f.T_camera_fit)
     pts_all = flat_points(f.z, segs.order, f.intr, f.stride, T_fit_camera)  # grouped by component
-    lo, hi = boxes(pts_all, segs.starts[1:])
-    span = np.linalg.norm(hi - lo, axis=1)
     min_pixels = max(3, int(scfg.min_pixels / f.area))
     counts = segs.counts[1:]
-    noise = (counts > 0) & (counts < min_pixels) & (span <= opts.noise_extent)
+    few = np.flatnonzero((counts > 0) & (counts < min_pixels))  # only these can be noise
+    lo, hi, _ = stats(pts_all, segs.starts[1:-1][few], segs.starts[2:][few])
+    span = np.zeros(len(counts))
+    span[few] = np.linalg.norm(hi - lo, axis=1)
+    noise = np.zeros(len(counts), dtype=bool)
+    noise[few] = span[few] <= opts.noise_extent
     flat_codes = codes.reshape(-1)
     flat_codes[segs.order[np.repeat(noise, counts)]] = NOISE  # every noise pixel in one go
     n_noise = int(counts[noise].sum())
     noise_span = float(span[noise].max()) if noise.any() else 0.0
-    clusters: list[Cluster] = []
-    for label in (np.flatnonzero(~noise & (counts > 0)) + 1).tolist():
-        count = int(segs.counts[label])
-        pix = segs.pixels(label)
-        pts = pts_all[segs.starts[label] : segs.starts[label + 1]]
-        if count < opts.small_points:
-            clusters.append(small_cluster(f, pix, pts, lo[label - 1].copy(), hi[label - 1], opts))
-        else:
-            clusters += split_cluster(f, pix, pts, opts, min_pixels, flat_codes[pix] == CANDIDATE)
-    return clusters, n_noise, noise_span
+    order = segs.order.copy()  # sorted by footprint group within each component that splits
+    kept = ~noise & (counts > 0)
+    big = np.flatnonzero(~noise & (counts >= opts.small_points)) + 1
+    cuts = split_components(
+        pts_all,
+        order,
+        codes,
+        CANDIDATE,
+        segs.starts[big],
+        segs.starts[big + 1],
+        scfg.footprint_cell,
+        min_pixels,
+    )
+    ends = segs.starts[2:][kept]
+    starts = np.union1d(segs.starts[1:-1][kept], cuts) if len(cuts) else segs.starts[1:-1][kept]
+    return parts(f, order, pts_all, starts, ends, opts), n_noise, noise_span
 
 
-def standing_on(
-    f: FrameState, pts: NDArray[np.float32], mid: NDArray[np.float64], scfg: SegmentConfig
-) -> bool:
-    """Whether a cluster rests on the support's region (its footprint or centroid over the hull,
-    nothing under the plane): then its hidden bottom and back are filled by the fit."""
-    if f.table is None or float(pts[:, 2].min()) < -2.0 * scfg.min_height:
-        return False
-    probe = pts[:: max(1, len(pts) // 64), :2]
-    inside = in_convex_hull(f.table.hull, probe, scfg.support_margin)
-    centre_in = in_convex_hull(f.table.hull, mid[None, :2], scfg.support_margin)[0]
-    return bool(inside.mean() >= scfg.support_fraction or centre_in)
-
-
-def small_cluster(
+def parts(
     f: FrameState,
-    pix: NDArray[np.intp],
+    order: NDArray[np.intp],
     pts: NDArray[np.float32],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
+    starts: NDArray[np.intp],
+    ends: NDArray[np.intp],
     opts: ClusterOptions,
-) -> Cluster:
-    """A small cluster: its box (down to the support when it stands on it) for :func:`fit_box`."""
-    mid = centroid(pts)
-    standing = standing_on(f, pts, mid, opts.segment)
-    if standing and lo[2] < opts.rest_height:
-        lo[2] = min(lo[2], 0.0)
-    return Cluster(pix, pts, mid, standing, (lo, hi))
-
-
-def split_cluster(
-    f: FrameState,
-    pix: NDArray[np.intp],
-    pts: NDArray[np.float32],
-    opts: ClusterOptions,
-    min_pixels: int,
-    core: NDArray[np.bool_],
 ) -> list[Cluster]:
-    """One component as clusters: split where its footprint falls apart; each marked standing or
-    not; a piece of fewer than ``small_points`` points boxed like a small component (its box
-    contains its points: no search is worth its cost there)."""
-    scfg = opts.segment
-    groups = split_footprint(pts, scfg.footprint_cell, min_pixels, core)
-    parts = [(pix, pts)]
-    if groups.max() > 0:  # one stable sort, then slices (not a mask per group)
-        order = np.argsort(groups, kind="stable")
-        bounds = np.searchsorted(groups[order], np.arange(int(groups.max()) + 2))
-        parts = [(pix[order[a:b]], pts[order[a:b]]) for a, b in zip(bounds[:-1], bounds[1:])]
+    """The clusters ``order[a:b]`` (pixels) with points ``pts[a:b]`` (fit frame), ``a`` in ``starts``
+    (increasing), each ending at the next start or at the end of its component (``ends``): its
+    centroid, box and whether it stands on the support computed for all at once; one of fewer
+    than ``small_points`` points is boxed (its box contains its points: no search is worth its
+    cost there), down to the support when it stands on it lower than ``rest_height``."""
+    if len(starts) == 0:
+        return []
+    stops = np.minimum(np.r_[starts[1:], np.iinfo(np.intp).max], ends[np.searchsorted(ends, starts, "right")])
+    sizes = stops - starts
+    lo, hi, mids = stats(pts, starts, stops)
+    standing = standing_parts(f, pts, starts, sizes, mids, lo[:, 2], opts.segment)
     out = []
-    for p, q in parts:
-        if len(parts) > 1 and len(q) < opts.small_points:
-            out.append(small_cluster(f, p, q, q.min(axis=0).astype(np.float64), q.max(axis=0), opts))
-            continue
-        mid = centroid(q)
-        out.append(Cluster(p, q, mid, standing_on(f, q, mid, scfg)))
+    for k in range(len(starts)):
+        a, b = int(starts[k]), int(stops[k])
+        if b - a < opts.small_points:
+            low = lo[k].copy()
+            if standing[k] and low[2] < opts.rest_height:
+                low[2] = min(low[2], 0.0)
+            out.append(Cluster(order[a:b], pts[a:b], mids[k], bool(standing[k]), (low, hi[k])))
+        else:
+            out.append(Cluster(order[a:b], pts[a:b], mids[k], bool(standing[k])))
     return out
+
+
+def standing_parts(
+    f: FrameState,
+    pts: NDArray[np.float32],
+    starts: NDArray[np.intp],
+    sizes: NDArray[np.intp],
+    mids: NDArray[np.float64],
+    low: NDArray[np.float64],
+    scfg: SegmentConfig,
+) -> NDArray[np.bool_]:
+    """Whether each cluster ``pts[a:a + n]`` rests on the support's region (its footprint, probed
+    by about 64 of its points, or its centroid over the hull grown by ``support_margin``; nothing
+    under the plane): then its hidden bottom and back are filled by the fit."""
+    if f.table is None:
+        return np.zeros(len(starts), dtype=bool)
+    step = np.maximum(1, sizes // 64)
+    n_probe = -(-sizes // step)
+    first = np.r_[0, np.cumsum(n_probe)[:-1]]
+    idx = np.repeat(starts, n_probe) + (
+        np.arange(int(n_probe.sum())) - np.repeat(first, n_probe)
+    ) * np.repeat(step, n_probe)
+    inside = in_convex_hull(f.table.hull, np.ascontiguousarray(pts[idx, :2]), scfg.support_margin)
+    frac = np.add.reduceat(inside.astype(np.float64), first) / n_probe
+    centre_in = in_convex_hull(f.table.hull, np.ascontiguousarray(mids[:, :2]), scfg.support_margin)
+    return (low >= -2.0 * scfg.min_height) & ((frac >= scfg.support_fraction) | centre_in)
+
+
+def cover_noise(
+    f: FrameState,
+    codes: NDArray[np.uint8],
+    clusters: list[Cluster],
+    shapes: list[tuple[int, Superellipsoid]],
+    opts: ClusterOptions,
+) -> list[Cluster]:
+    """The noise left after the fit, covered where it can be at a small cost: a NOISE point inside
+    an obstacle (within the fit's margin for an object) joins it (its cluster takes the pixel: OBJECT, or SLAB for the
+    table, owner 0); the others are boxed, one box per ``noise_cell`` cube of the fit frame they
+    fall in (so that no box spans a 2 cm gap between neighbours, and a few isolated pixels of one
+    surface share one), at most ``noise_boxes`` boxes, the cubes with most points first. Returns the
+    box clusters (to fit with :func:`perception.fit.fit_box`); what is not boxed stays NOISE.
+    ``shapes``: (owner, shape) pairs, owner the 1-based cluster index or 0 for the table, base frame
+    (the obstacles as reported: the test is the one verification repeats)."""
+    flat_codes = codes.reshape(-1)
+    pix = np.flatnonzero(flat_codes == NOISE)
+    if len(pix) == 0:
+        return []
+    pts = flat_points(f.z, pix, f.intr, f.stride, invert(f.T_camera_fit))  # fit frame
+    # the test verification repeats (perception.result.verify_coverage): base frame, float64
+    base = flat_points(f.z, pix, f.intr, f.stride, f.T_base_camera).astype(np.float64)
+    owner = np.full(len(pix), -1, dtype=np.int64)
+    # a shape lies inside the box of its semi-axes, so inside their norm of its centre: one
+    # distance matrix finds the few (point, shape) pairs worth the exact test
+    centres = np.array([sh.center for _, sh in shapes]).reshape(-1, 3)
+    reach = (np.array([sh.semi_axes for _, sh in shapes]).reshape(-1, 3) ** 2).sum(axis=1) * 1.001
+    d2 = np.zeros((len(base), len(shapes)))
+    for j in range(3):
+        d2 += (base[:, j, None] - centres[None, :, j]) ** 2
+    near_any = d2 <= reach
+    for s_idx in np.flatnonzero(near_any.any(axis=0)).tolist():
+        k, shape = shapes[s_idx]
+        near = np.flatnonzero(near_any[:, s_idx] & (owner < 0))
+        if len(near):  # an object's points keep the fit's margin; the table's need only be inside
+            inside = shape.level(base[near]) * (1.0 + (opts.margin if k else 0.0)) <= 1.0
+            owner[near[inside]] = k
+    for k in np.unique(owner[owner > 0]).tolist():
+        c = clusters[k - 1]
+        c.pixels = np.concatenate([c.pixels, pix[owner == k]])
+        c.points = np.concatenate([c.points, pts[owner == k]])
+    flat_codes[pix[owner > 0]] = OBJECT
+    flat_codes[pix[owner == 0]] = SLAB
+    left = np.flatnonzero(owner < 0)
+    if len(left) == 0 or opts.noise_boxes <= 0:
+        return []
+    cell = np.floor(pts[left].astype(np.float64) / opts.noise_cell).astype(np.int64) + (1 << 20)
+    key = (cell[:, 0] << 42) | (cell[:, 1] << 21) | cell[:, 2]  # cubes within +-15 km of the origin
+    _, which, counts = np.unique(key, return_inverse=True, return_counts=True)
+    srt = np.argsort(which, kind="stable")  # the points cube by cube, then one pass for their boxes
+    sel, q = pix[left[srt]], np.ascontiguousarray(pts[left[srt]])
+    ends = np.cumsum(counts)
+    lo, hi, mid = stats(q, ends - counts, ends)
+    keep = np.sort(np.argsort(-counts, kind="stable")[: opts.noise_boxes]).tolist()
+    return [
+        Cluster(
+            sel[ends[g] - counts[g] : ends[g]],
+            q[ends[g] - counts[g] : ends[g]],
+            mid[g],
+            False,
+            (lo[g], hi[g]),
+        )
+        for g in keep
+    ]

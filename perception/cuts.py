@@ -153,6 +153,7 @@ def best_cut(
     min_extent: float = 0.0,
     bins: int = 32,
     split_ratio: float = 0.7,
+    orders: NDArray[np.intp] | None = None,
 ) -> tuple[float, int, tuple[float, ...]]:
     """The cut of a part (in its frame) along one axis into two or three pieces minimising the
     pieces' total box volume: (total volume, axis, thresholds). Two pieces: every split point of
@@ -161,9 +162,11 @@ def best_cut(
     ``split_ratio`` and taken when 15 % better than two and under half the part's box. Each piece
     keeps ``min_count`` points and ``min_extent`` metres along the axis; volume is inf when no cut
     qualifies. O(n log n + bins^2) per axis (numba: it runs once per tree node, on a few hundred
-    points, where numpy's per-call overhead dominated)."""
+    points, where numpy's per-call overhead dominated). ``orders``: the points' order along each
+    axis (3, n), if known (a piece's, from its parent's)."""
     local = np.ascontiguousarray(local, dtype=np.float64)
-    orders = np.argsort(local.T, axis=1)  # numpy's SIMD sort beats numba's several times
+    if orders is None:
+        orders = np.argsort(local.T, axis=1)  # numpy's SIMD sort beats numba's several times
     v, ax, t1, t2, k = _best_cut(
         local,
         orders,

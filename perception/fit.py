@@ -3,54 +3,100 @@
 Points are in the table frame (metres; z up along the table normal, the table at z = 0). Each part
 is a superellipsoid rotated about z only (objects stand on the table), with
 
-* orientation: the yaw of the minimum-area rectangle around the part's footprint;
-* centre and semi-axes: the box around the part's points in that orientation;
+* orientation: of two yaws, the one giving the smaller shape: the cut search's (the minimum-area
+  rectangle around the part's search points) and the minimum-area rectangle around the part's own
+  footprint, its hidden side filled (a can's is then a disc, not the half disc the camera saw);
+* centre and semi-axes: the box around the part's hull vertices in that orientation;
 * exponent m: the candidate (``FitConfig.exponents``) whose scaled shape has the smallest volume
-  (one m for all three axes: a can's flat top wants a large m as a box does, a ball m = 1);
+  (one m for all three axes: a box and a standing can want a large m, their flat top and bottom
+  rule; a ball m = 1);
 * containment, by construction: the shape is scaled about its centre by
   ``k = max_i level(p_i) * (1 + margin)``. ``level`` is homogeneous of degree one in the offset from
   the centre, so after scaling every point has ``level <= 1 / (1 + margin)``: the point pushed out
   from the centre by the margin is still inside. Every observed point is routed to exactly one part
   and each part is scaled over all of its points, so each observed point is inside its part.
 
-What the camera cannot see is filled in with virtual points, then *carved*: one is dropped when
-the camera saw through it, so only space that is occluded or unobserved is assumed solid.
+What the camera cannot see is filled in with virtual points (:mod:`perception.hidden`), carved
+where the camera saw through them: the cut search sees columns under the object down to the table
+(a prism, robust for deciding cuts whatever the shape); each final part is filled with its own
+points reflected through its axis (its hidden back and bottom), and takes those of its columns
+that lie beyond level ``UNEXPLAINED`` of the reflected part's shape (hidden by something else, not
+explained by the symmetry) when more than ``UNEXPLAINED_POINTS`` do. So a ball gets a round shape
+and an object seen only over a neighbour's top still reaches the table.
 
-* the bottom: under a sample of the points of an object resting on the table (lowest point within
-  ``rest_height``), columns of points down to z = 0. Under a can's top the columns are hidden
-  behind its front and stay; under a lamp's shade the camera sees the table, so they go, and the
-  lamp can be split;
-* the back: if an object looks shallower along the horizontal viewing direction than it is wide (a
-  can shows only its front half), the sample is also copied away from the camera by up to the
-  difference (at most ``hidden_max``), assuming a footprint about as deep as it is wide.
+Flying pixels (the ``loose`` points: silhouette streaks between an object and what is behind it)
+must be covered too, but each inflates the whole part it is routed to (the scale is uniform). With
+``FitConfig.tails`` (off by default: more obstacles, a slower fit) a part is fitted to its core
+points first; the loose points sticking out of it are grouped by the
+side they stick out of (+-x, +-y, +-z of the part's frame) and each group gets a thin part of its
+own (``FittedPart.tail``) when the part and its tails take less volume than the part grown about
+its centre to hold them (level is homogeneous: growing by the largest level holds them all) or
+refitted over all its points, within ``max_parts``. A free gap beside an object is then not
+filled by the box around its streaks.
 
-Containment is checked on few points, exactly: the hull vertices of :mod:`perception.hulls`, of
-which only those that no other vertex dominates in all three (|x|, |y|, |z|) about the centre
-are evaluated (``level`` grows with each absolute coordinate). The scale carries a factor
+Containment is checked on few points, exactly: the hull vertices of :mod:`perception.hulls`, every
+one evaluated for every candidate exponent (:mod:`perception.scaling`). The scale carries a factor
 1 + 1e-9 so that floating-point rounding cannot leave a point outside.
 
-Splitting (non-convex objects: a lamp, an L-shape, two touching objects): greedy cuts found by
-:mod:`perception.cuts`, kept when the pieces' boxes take less than ``split_ratio`` of the part's
-box, up to ``max_parts``; the search runs on a subsample, then every point is routed down the cuts.
+Splitting (non-convex objects: a lamp, an L-shape, two touching objects): greedy cuts
+(:mod:`perception.tree`, :mod:`perception.cuts`), kept when the pieces' boxes take less than
+``split_ratio`` of the part's box, up to ``max_parts``; the search runs on a subsample (the core
+points, the columns and their copy shifted behind the object), then every point is routed down
+the cuts. Every observed point is thus in one part or one of its tails: containment holds.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid
-from perception.cuts import best_cut, box_volume
+from perception.cuts import best_cut
 from perception.errors import ConfigError, PerceptionError
-from perception.geometry import min_area_angle, rot_z
-from perception.hulls import hull_vertices
-from perception.scaling import mean_level, part_levels, volume_factors, yawed
+from perception.geometry import polygon_min_area_yaw, rot_z
+from perception.hidden import (
+    Visibility,
+    all_finite,
+    arrange,
+    back_copy,
+    carve,
+    columns,
+    draw,
+    reflect,
+    unit_view,
+)
+from perception.hulls import hull_vertices, hulls_and_footprint
+from perception.scaling import (
+    best_shape,
+    levels,
+    mean_level,
+    part_levels,
+    volume_factors,
+)
+from perception.tree import Splitting, grow_tree, route
+
+__all__ = [
+    "FitConfig",
+    "FittedPart",
+    "ObjectFit",
+    "Visibility",
+    "best_cut",
+    "fit_box",
+    "fit_object",
+    "fit_part",
+    "hull_vertices",
+]
+
+PIECE_BOTTOM = 0.01  # m: a piece whose lowest point is this close to the object's holds its bottom
+SAME_YAW = 0.02  # rad: a footprint yaw this close to the search's is not tried again
+TAIL_POINTS = 256  # a tail of at most this many points is fitted to them directly (no hull)
+INSIDE = 1.0 / (1.0 + 1e-6)  # a loose point with a level below this / (1 + margin) is inside its part
+UNEXPLAINED = 1.25  # a column point beyond this level of the reflected part's shape is unexplained ...
+UNEXPLAINED_POINTS = 2  # ... and more than this many of them join the part's fill
 
 
 @dataclass(frozen=True)
@@ -65,7 +111,7 @@ class FitConfig:
     min_semi_axis: float = 0.005
     extend_to_table: bool = True
     rest_height: float = 0.08  # only objects whose lowest point is this close to the table rest on it
-    virtual_samples: int = 200  # observed points that seed the virtual columns and back copies
+    virtual_samples: int = 200  # observed points that seed the virtual columns and reflections
     column_levels: int = 4  # virtual points per column (z = 0 included)
     hidden_depth: bool = True
     hidden_max: float = 0.08
@@ -73,6 +119,7 @@ class FitConfig:
     slab: float = 0.004  # minimum slab thickness of the containment hulls
     min_part_fraction: float = 0.05  # a part keeps at least this fraction of the search points
     small_points: int = 400  # fewer observed points: one box-shaped superellipsoid (fit_box), no search
+    tails: bool = False  # flying pixels sticking out of a part get thin parts of their own (within max_parts)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -103,6 +150,7 @@ class FittedPart:
     support: int  # hull vertices (with the unseen bottom and back) it was scaled to contain
     scale: float  # containment factor applied to the box-fitted shape
     mean_level: float  # mean level of its observed points (closer to 1/(1+margin) = tighter)
+    tail: bool = False  # a thin part of its own for flying pixels sticking out of a part
 
 
 @dataclass
@@ -112,166 +160,6 @@ class ObjectFit:
     box_volume: float  # volume of the single box around all support points (for tightness)
     ms: float  # fitting time, milliseconds
     stats: dict[str, float] = field(default_factory=dict)
-
-
-def _local(points: NDArray[np.floating], yaw: float) -> NDArray[np.float64]:
-    """Points (k, 3) in a frame rotated by ``yaw`` about z."""
-    return yawed(points, yaw)[0]
-
-
-Visibility = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
-"""Table-frame points (k, 3) -> True where the camera saw through them (free space)."""
-
-
-@numba.njit(cache=True, nogil=True)
-def _virtual(
-    obs: NDArray[np.floating],
-    seed: NDArray[np.intp],
-    rest_height: float,
-    levels: int,
-    view: NDArray[np.float64],
-    hidden_max: float,
-) -> NDArray[np.float64]:
-    """Columns under the ``seed`` points (``levels`` per column, z = 0 included) when the object
-    rests on the table, and one copy of the seeds and columns shifted along the unit ``view`` (zero:
-    none) by the object's width across the view minus its depth along it (at most ``hidden_max``)."""
-    n = obs.shape[0]
-    zmin = np.inf
-    ulo, uhi, vlo, vhi = np.inf, -np.inf, np.inf, -np.inf
-    vx, vy = view[0], view[1]
-    for i in range(n):  # one pass over the points: lowest z, extents across and along the view
-        x, y = np.float64(obs[i, 0]), np.float64(obs[i, 1])
-        zmin = min(zmin, np.float64(obs[i, 2]))
-        u = -vy * x + vx * y
-        v = vx * x + vy * y
-        ulo, uhi, vlo, vhi = min(ulo, u), max(uhi, u), min(vlo, v), max(vhi, v)
-    ns = len(seed)
-    ncol = levels if zmin < rest_height else 0
-    shift = 0.0
-    if vx != 0.0 or vy != 0.0:
-        shift = min((uhi - ulo) - (vhi - vlo), hidden_max)
-    copies = 2 if shift > 1e-3 else 1
-    out = np.empty((copies * ns * ncol + (copies - 1) * ns, 3))
-    m = 0
-    for k in range(ncol):
-        f = k / levels
-        for q in range(ns):
-            i = seed[q]
-            out[m, 0], out[m, 1], out[m, 2] = obs[i, 0], obs[i, 1], np.float64(obs[i, 2]) * f
-            m += 1
-    if copies == 2:  # one copy of the columns and the seeds: each part's hull fills the space between
-        for r in range(ns * ncol):
-            out[m, 0], out[m, 1], out[m, 2] = out[r, 0] + shift * vx, out[r, 1] + shift * vy, out[r, 2]
-            m += 1
-        for q in range(ns):
-            i = seed[q]
-            out[m, 0], out[m, 1], out[m, 2] = (
-                np.float64(obs[i, 0]) + shift * vx,
-                np.float64(obs[i, 1]) + shift * vy,
-                obs[i, 2],
-            )
-            m += 1
-    return out
-
-
-def virtual_points(
-    obs: NDArray[np.floating],
-    view_xy: NDArray[np.float64] | None,
-    config: FitConfig,
-    free: Visibility | None,
-    rng: np.random.Generator,
-) -> NDArray[np.float64]:
-    """Virtual points for the unseen bottom and back of an object, carved by ``free`` (see the
-    module docstring); without ``free`` nothing is carved (more conservative)."""
-    seed = (
-        np.arange(len(obs))
-        if len(obs) <= config.virtual_samples
-        else rng.integers(0, len(obs), config.virtual_samples)
-    )
-    view = np.zeros(2)
-    if config.hidden_depth and view_xy is not None and np.linalg.norm(view_xy) > 1e-6:
-        view = np.asarray(view_xy, dtype=np.float64) / np.linalg.norm(view_xy)
-    levels = config.column_levels if config.extend_to_table else 0
-    virt = _virtual(obs, seed, float(config.rest_height), int(levels), view, float(config.hidden_max))
-    if free is not None and len(virt):
-        virt = virt[~free(virt)]
-    return virt
-
-
-@dataclass
-class _Node:
-    idx: NDArray[np.intp]  # search-sample indices in this part
-    yaw: float
-    box: float
-    cut: tuple[float, int, tuple[float, ...]]
-    children: list[_Node] | None = None
-
-
-def _make_node(
-    search: NDArray[np.float64], idx: NDArray[np.intp], min_count: int, config: FitConfig
-) -> _Node:
-    pts = search[idx]
-    yaw = min_area_angle(pts[:, :2])
-    local, lo, hi = yawed(pts, yaw)
-    floor = 2.0 * config.min_semi_axis
-    return _Node(
-        idx,
-        yaw,
-        box_volume(lo, hi, floor),
-        best_cut(local, min_count, floor, config.min_part_extent, split_ratio=config.split_ratio),
-    )
-
-
-def _pieces(local_axis: NDArray[np.float64], thresholds: tuple[float, ...]) -> NDArray[np.intp]:
-    """Index of the piece (0, 1, 2) each coordinate falls in."""
-    return np.searchsorted(np.asarray(thresholds), local_axis, side="left")
-
-
-@numba.njit(cache=True, nogil=True)
-def _partition(
-    points: NDArray[np.float64], ids: NDArray[np.intp], yaw: float, ax: int, thresholds: NDArray[np.float64]
-) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """``ids`` reordered by piece (stable) and the pieces' slice bounds: the piece of a point is the
-    number of thresholds below its coordinate along ``ax`` of the frame rotated by ``yaw`` (the
-    same arithmetic as :func:`_local` and :func:`_pieces`)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    n, nt = len(ids), len(thresholds)
-    piece = np.empty(n, dtype=np.int64)
-    bounds = np.zeros(nt + 2, dtype=np.intp)
-    for q in range(n):
-        i = ids[q]
-        if ax == 0:
-            v = points[i, 0] * c + points[i, 1] * s
-        elif ax == 1:
-            v = -points[i, 0] * s + points[i, 1] * c
-        else:
-            v = points[i, 2]
-        k = 0
-        while k < nt and thresholds[k] < v:
-            k += 1
-        piece[q] = k
-        bounds[k + 1] += 1
-    for k in range(nt + 1):
-        bounds[k + 1] += bounds[k]
-    pos = bounds[:-1].copy()
-    out = np.empty(n, dtype=np.intp)
-    for q in range(n):
-        out[pos[piece[q]]] = ids[q]
-        pos[piece[q]] += 1
-    return out, bounds
-
-
-def _route(
-    node: _Node, points: NDArray[np.float64], ids: NDArray[np.intp], out: list[tuple[_Node, NDArray[np.intp]]]
-) -> None:
-    """Every point down the cuts of the tree to its leaf: (leaf, ids in increasing order)."""
-    if node.children is None:
-        out.append((node, ids))
-        return
-    _, ax, thr = node.cut
-    order, bounds = _partition(points, ids, node.yaw, ax, np.asarray(thr, dtype=np.float64))
-    for k, child in enumerate(node.children):
-        _route(child, points, order[bounds[k] : bounds[k + 1]], out)
 
 
 def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tuple[Superellipsoid, float]:
@@ -289,7 +177,109 @@ def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tu
     # another frame downstream) cannot leave a point outside; floored so that a degenerate part
     # (all points at its centre) keeps positive axes
     scale = max(float(worst[best]) * (1.0 + config.margin) * (1.0 + 1e-9), 1e-9)
-    return Superellipsoid.trusted(R @ mid, half * scale, exps[best], R), scale
+    axes = np.maximum(half * scale, config.min_semi_axis)  # longer axes only lower every level
+    return Superellipsoid.trusted(R @ mid, axes, exps[best], R), scale
+
+
+def _leaf_shape(
+    vertices: NDArray[np.float64], footprint: NDArray[np.float64], yaw: float, config: FitConfig
+) -> tuple[Superellipsoid, float, float]:
+    """:func:`fit_part` at the better of the cut search's ``yaw`` and the footprint's minimum-area
+    rectangle (module docstring). Returns (shape, containment scale, volume)."""
+    exps = tuple(float(m) for m in config.exponents)
+    other = polygon_min_area_yaw(footprint)
+    turn = abs(other - yaw) % (0.5 * math.pi)  # the same rectangle turned by 90 deg: the same box
+    yaws = np.array([yaw] if min(turn, 0.5 * math.pi - turn) < SAME_YAW else [yaw, other])
+    k, mid, half, e, worst, _ = best_shape(vertices, yaws, config.min_semi_axis, exps)
+    R = rot_z(float(yaws[k]))
+    scale = max(float(worst) * (1.0 + config.margin) * (1.0 + 1e-9), 1e-9)  # as in fit_part
+    axes = np.maximum(half * scale, config.min_semi_axis)  # longer axes only lower every level
+    volume = 8.0 * float(axes[0] * axes[1] * axes[2]) * float(volume_factors(exps)[e])
+    return Superellipsoid.trusted(R @ mid, axes, exps[e], R), scale, volume
+
+
+_Got = tuple[
+    Superellipsoid, int, int, float, float, NDArray[np.intp]
+]  # shape, points, vertices, scale, volume, probe
+
+
+def _shape_over(
+    allp: NDArray[np.floating],
+    ids: NDArray[np.intp],
+    fill: NDArray[np.float64],
+    yaw: float,
+    config: FitConfig,
+) -> tuple[Superellipsoid, float, float, int]:
+    verts, foot = hulls_and_footprint(allp, config.slab, ids=ids, extra=fill)
+    shape, scale, vol = _leaf_shape(verts, foot, yaw, config)
+    return shape, scale, vol, len(verts)
+
+
+def _probe(ids: NDArray[np.intp]) -> NDArray[np.intp]:
+    return ids[:: max(1, len(ids) // 64)]
+
+
+# long: one part, its columns' check and its flying pixels' tails, in the order of the module docstring
+def _fit_leaf(
+    allp: NDArray[np.floating],
+    ids: NDArray[np.intp],
+    core: NDArray[np.intp],
+    col: NDArray[np.intp],
+    fill: NDArray[np.float64],
+    yaw: float,
+    budget: int,
+    config: FitConfig,
+) -> list[_Got]:
+    """The shapes of one part: its observed points ``ids`` (the ``core`` ones first, then the loose
+    ones), hidden ``fill``, columns ``col``. If the loose points sticking out of the shape over the
+    core points, grouped by the side they stick out of, take less volume as thin parts of their
+    own (at most ``budget`` of them), they get them (module docstring); every point of ``ids`` is
+    inside one of the shapes returned."""
+    shaping = core if len(core) and len(core) < len(ids) and budget > 0 else ids
+    shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config)
+    far = col[levels(allp, col, shape)[0] > UNEXPLAINED] if len(col) else col
+    if len(far) > UNEXPLAINED_POINTS:
+        # hidden volume the reflection does not account for (the part is occluded by something
+        # else, or its top is not its own): the columns well outside its reflected shape too
+        fill = np.concatenate([fill, allp[far].astype(np.float64)])
+        shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config)
+    if len(shaping) == len(ids):
+        return [(shape, len(ids), nv, scale, vol, _probe(ids))]
+    loose = ids[len(core) :]
+    lv, side = levels(allp, loose, shape)
+    out = lv > INSIDE / (1.0 + config.margin)  # not inside with the margin (and rounding slack)
+    if not out.any():
+        return [(shape, len(ids), nv, scale, vol, _probe(core))]
+    tails: list[_Got] = []
+    yaw_c = math.atan2(shape.rotation[1, 0], shape.rotation[0, 0])
+    for g in np.unique(side[out]):
+        mine = loose[out & (side == g)]
+        if len(mine) <= TAIL_POINTS:  # few: the points themselves are the vertices, one yaw
+            t_shape, t_scale = fit_part(allp[mine].astype(np.float64), yaw_c, config)
+            t_vol, t_nv = float(t_shape.volume()), len(mine)
+        else:
+            t_shape, t_scale, t_vol, t_nv = _shape_over(allp, mine, np.empty((0, 3)), yaw_c, config)
+        tails.append((t_shape, len(mine), t_nv, t_scale, t_vol, _probe(mine)))
+    # the alternative: the part grown about its centre until its flying pixels are inside too
+    # (level is homogeneous: dividing it by g holds them), or refitted over all of its points
+    grow = float(lv.max()) * (1.0 + config.margin) * (1.0 + 1e-9)
+    if len(tails) <= budget and vol + sum(t[4] for t in tails) < vol * grow**3:
+        return [(shape, len(ids) - int(out.sum()), nv, scale, vol, _probe(core)), *tails]
+    whole = _shape_over(allp, ids, fill, yaw, config)
+    if whole[2] <= vol * grow**3:
+        return [(whole[0], len(ids), whole[3], whole[1], whole[2], _probe(ids))]
+    grown = Superellipsoid.trusted(shape.center, shape.semi_axes * grow, shape.exponent, shape.rotation)
+    return [(grown, len(ids), nv, scale * grow, vol * grow**3, _probe(ids))]
+
+
+def _empty(t0: float) -> ObjectFit:
+    return ObjectFit(
+        [],
+        0.0,
+        0.0,
+        (time.perf_counter() - t0) * 1000.0,
+        {"virtual_points": 0, "hull_vertices": 0, "parts": 0},
+    )
 
 
 # long: the fit of one object as the sequence docs/perception.md describes, step by step
@@ -299,90 +289,118 @@ def fit_object(
     config: FitConfig | None = None,
     free: Visibility | None = None,
     loose: NDArray[np.floating] | None = None,
+    core: NDArray[np.bool_] | None = None,
 ) -> ObjectFit:
     """Fit one object's observed points (k, 3), table frame, with up to ``max_parts`` superellipsoids.
 
     ``view_xy``: horizontal direction from the camera to the object (table frame), for the hidden
-    back side (None: no back copies); ``free``: visibility test for carving the virtual points;
-    ``loose``: more observed points (flying pixels along the silhouette, the bottom rim) that are
-    contained like the others but take no part in the cut search or the virtual points, so that
-    their randomness from frame to frame does not change how the object is split.
+    back side (None: none); ``free``: visibility test for carving the virtual points; ``loose``,
+    and the points where ``core`` (k,) is False: more observed points (flying pixels along the
+    silhouette, the bottom rim) that are contained like the others but take no part in the cut
+    search or the virtual points, so that their randomness from frame to frame does not change how
+    the object is split (``core`` spares the caller the copies of splitting the points).
     Every observed point ends up with ``level * (1 + margin) <= 1`` in at least one part."""
     config = config or FitConfig()
     t0 = time.perf_counter()
-    rng = np.random.default_rng(config.seed)
     obs = np.asarray(points)
     if obs.dtype not in (np.float32, np.float64):
         obs = obs.astype(np.float64)
-    if obs.ndim != 2 or obs.shape[1] != 3 or not np.isfinite(obs).all():  # the shapes are built unchecked
-        raise PerceptionError(
-            f"fit_object: points must be a finite (k, 3) array, got shape {obs.shape}"
-            + ("" if obs.ndim != 2 or obs.shape[1] != 3 else " with non-finite values")
-        )
-    virt = virtual_points(obs, view_xy, config, free, rng)
-    # the observed points keep their precision (float32 from the depth image: the kernels read them
-    # exactly into float64); the virtual ones, helpers only, are rounded to it
-    # one array: the observed points, the loose ones, the virtual ones; the cut search samples the
-    # observed and virtual points only (the same draw as from their concatenation)
-    n_core = len(obs)
-    extra = [] if loose is None or not len(loose) else [np.asarray(loose, dtype=obs.dtype)]
-    allp = np.concatenate([obs, *extra, virt.astype(obs.dtype)])
-    n_obs = n_core + (len(extra[0]) if extra else 0)
-    n_shaping = n_core + len(virt)
-    pick = (
-        np.arange(n_shaping)
-        if n_shaping <= config.search_points
-        else rng.integers(0, n_shaping, config.search_points)
-    )
-    search = allp[np.where(pick < n_core, pick, pick + (n_obs - n_core))].astype(np.float64)
-    min_count = max(8, int(config.min_part_fraction * len(search)))
-    root = _make_node(search, np.arange(len(search)), min_count, config)
-    leaves = [root]
-    while len(leaves) < config.max_parts:
-        # the leaf whose best cut saves the most volume, if it saves enough
-        gains = [
-            (lf.box - lf.cut[0], k) for k, lf in enumerate(leaves) if lf.cut[0] < config.split_ratio * lf.box
-        ]
-        if not gains:
-            break
-        _, k = max(gains)
-        if len(leaves) + len(leaves[k].cut[2]) > config.max_parts:  # a three-piece cut would exceed the count
-            leaves[k].cut = best_cut(
-                _local(search[leaves[k].idx], leaves[k].yaw),
-                min_count,
-                2.0 * config.min_semi_axis,
-                config.min_part_extent,
-                bins=0,
+    more = np.empty((0, 3), dtype=obs.dtype) if loose is None else np.asarray(loose, dtype=obs.dtype)
+    for a in (obs, more):  # the shapes are built unchecked
+        if a.ndim != 2 or a.shape[1] != 3 or not all_finite(a):
+            raise PerceptionError(
+                f"fit_object: points must be a finite (k, 3) array, got shape {a.shape}"
+                + ("" if a.ndim != 2 or a.shape[1] != 3 else " with non-finite values")
             )
-            continue
-        leaf = leaves.pop(k)
-        _, ax, thr = leaf.cut
-        piece = _pieces(_local(search[leaf.idx], leaf.yaw)[:, ax], thr)
-        leaf.children = [
-            _make_node(search, leaf.idx[piece == j], min_count, config) for j in range(len(thr) + 1)
-        ]
-        leaves += leaf.children
-    routed: list[tuple[_Node, NDArray[np.intp]]] = []
-    _route(root, allp, np.arange(len(allp)), routed)
+    mask = np.ones(len(obs), dtype=np.bool_) if core is None else np.asarray(core, dtype=np.bool_)
+    if mask.shape != (len(obs),):
+        raise PerceptionError(f"fit_object: core must be a ({len(obs)},) mask, got shape {mask.shape}")
+    if not mask.any():
+        mask = np.ones(len(obs), dtype=np.bool_)  # nothing but loose points: they shape the fit
+        if not len(obs):
+            obs, more = more, obs
+            mask = np.ones(len(obs), dtype=np.bool_)
+    if len(obs) == 0:
+        return _empty(t0)
+    view = unit_view(view_xy, config.hidden_depth)
+    mirrored = config.extend_to_table or bool(view.any())
+    levels = config.column_levels if config.extend_to_table else 0
+    # one array: the core points, the loose ones, room for the columns; the observed points keep
+    # their precision (float32 from the depth image: the kernels read them exactly into float64),
+    # the virtual ones, helpers only, are rounded to it
+    allp, n_core, n_obs = arrange(obs, mask, more, config.virtual_samples * levels)
+    seed = draw(np.arange(n_core), config.virtual_samples, config.seed)
+    cols = columns(allp[:n_core], seed, config.rest_height, levels) if levels else np.empty((0, 3))
+    whole = (  # the whole object's reflection: the part's fill if the object is not split
+        reflect(
+            allp, np.arange(n_obs), seed, config.rest_height, config.extend_to_table, view, config.hidden_max
+        )
+        if mirrored
+        else np.empty((0, 3))
+    )
+    back = (
+        back_copy(allp[:n_core], seed, cols, view, config.hidden_max)
+        if config.hidden_depth
+        else np.empty((0, 3))
+    )
+    if free is not None and len(cols) + len(whole) + len(back):  # carved, in one visibility test
+        kept = ~free(np.concatenate([cols, whole, back]))
+        cols, whole, back = (
+            cols[kept[: len(cols)]],
+            whole[kept[len(cols) : -len(back) or None]],
+            back[kept[len(kept) - len(back) :]],
+        )
+    allp[n_obs : n_obs + len(cols)] = cols
+    allp = allp[: n_obs + len(cols)]
+    # the cut search's sample: of the core points, the columns and their copy behind (the object
+    # about as solid as the fill will make it, its shape kept)
+    n_shaping = n_core + len(cols) + len(back)
+    pick = draw(np.arange(n_shaping), config.search_points, config.seed + 1)
+    shaping = np.concatenate([allp, back.astype(allp.dtype)]) if len(back) else allp
+    search = shaping[np.where(pick < n_core, pick, pick + (n_obs - n_core))].astype(np.float64)
+    min_count = max(8, int(config.min_part_fraction * len(search)))
+    split = Splitting(
+        min_count, config.max_parts, 2.0 * config.min_semi_axis, config.min_part_extent, config.split_ratio
+    )
+    root = grow_tree(search, split)
+    routed = route(root, allp)
     parts: list[FittedPart] = []
-    n_support = 0
-    for node, ids in routed:
-        own = ids[: int(np.searchsorted(ids, n_obs))]  # ids are increasing: the observed ones first
-        if len(own) == 0:
+    n_support = n_virtual = 0
+    volume = 0.0
+    budget = config.max_parts - len(routed) if config.tails else 0  # parts left for the tails
+    # a piece is flipped onto the table only if it holds the object's bottom (not a piece cut above)
+    zlow = float(allp[:n_obs, 2].min())
+    piece_rest = zlow + PIECE_BOTTOM if zlow < config.rest_height else -1.0
+    for k, (node, every) in enumerate(routed):
+        n_own = int(np.searchsorted(every, n_obs))  # ids are increasing: core, loose, then columns
+        ids, col = every[:n_own], every[n_own:]
+        if len(ids) == 0:
             continue  # only virtual points: nothing observed to protect
-        verts = hull_vertices(allp, config.slab, ids=ids)
-        shape, scale = fit_part(verts, node.yaw, config)
-        probe = own[:: max(1, len(own) // 256)]
-        parts.append(FittedPart(shape, int(len(own)), int(len(verts)), scale, mean_level(allp, probe, shape)))
-        n_support += len(verts)
+        fill = whole
+        if root.children is not None:  # a piece: its own reflection
+            own = ids[: int(np.searchsorted(ids, n_core))]
+            fill = np.empty((0, 3))
+            if mirrored and len(own):
+                sample = draw(own, config.virtual_samples, config.seed + 2 + k)
+                fill = carve(
+                    reflect(allp, ids, sample, piece_rest, config.extend_to_table, view, config.hidden_max),
+                    free,
+                )
+        core_ids = ids[: int(np.searchsorted(ids, n_core))]
+        got = _fit_leaf(allp, ids, core_ids, col, fill, node.yaw, budget, config)
+        budget -= len(got) - 1
+        for j, (shape, n_points, n_verts, scale, vol, probe) in enumerate(got):
+            parts.append(FittedPart(shape, n_points, n_verts, scale, mean_level(allp, probe, shape), j > 0))
+            n_support += n_verts
+            volume += vol
+        n_virtual += len(fill)
     parts.sort(key=lambda p: (p.shape.center[2], p.shape.center[0]))
-    volume = float(sum(p.shape.volume() for p in parts))
     return ObjectFit(
         parts,
         volume,
         root.box,
         (time.perf_counter() - t0) * 1000.0,
-        {"virtual_points": len(virt), "hull_vertices": n_support, "parts": len(parts)},
+        {"virtual_points": n_virtual, "hull_vertices": n_support, "parts": len(parts)},
     )
 
 

@@ -174,3 +174,30 @@ def in_convex_hull(
     return _in_convex_hull(
         np.ascontiguousarray(hull, dtype=np.float64), np.ascontiguousarray(xy), float(margin)
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def polygon_min_area_yaw(hull: NDArray[np.float64]) -> float:
+    """Yaw (radians, in [0, pi/2)) of the minimum-area rectangle around a convex polygon (h, 2):
+    one of its sides lies along an edge of the polygon, so each edge's direction is tried (O(h^2),
+    h a few tens here); 0 for fewer than 3 vertices."""
+    h = hull.shape[0]
+    best, best_yaw = np.inf, 0.0
+    if h < 3:
+        return 0.0
+    for e in range(h):
+        dx = hull[(e + 1) % h, 0] - hull[e, 0]
+        dy = hull[(e + 1) % h, 1] - hull[e, 1]
+        length = math.sqrt(dx * dx + dy * dy)
+        if length <= 1e-12:
+            continue
+        c, s = dx / length, dy / length
+        ulo, uhi, vlo, vhi = np.inf, -np.inf, np.inf, -np.inf
+        for i in range(h):
+            u = hull[i, 0] * c + hull[i, 1] * s
+            v = -hull[i, 0] * s + hull[i, 1] * c
+            ulo, uhi, vlo, vhi = min(ulo, u), max(uhi, u), min(vlo, v), max(vhi, v)
+        area = (uhi - ulo) * (vhi - vlo)
+        if area < best:
+            best, best_yaw = area, math.atan2(s, c)
+    return best_yaw % (0.5 * math.pi)

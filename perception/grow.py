@@ -53,6 +53,43 @@ def boxes(
 
 
 @numba.njit(cache=True, nogil=True)
+def _stats(
+    points: NDArray[np.float32], starts: NDArray[np.intp], stops: NDArray[np.intp]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Lowest and highest coordinates and centroid (k, 3 each) of the groups ``points[a:b]``."""
+    k = len(starts)
+    lo = np.zeros((k, 3))
+    hi = np.zeros((k, 3))
+    mid = np.zeros((k, 3))
+    for g in range(k):
+        a, b = starts[g], stops[g]
+        if b <= a:
+            continue
+        for d in range(3):
+            lo[g, d] = np.inf
+            hi[g, d] = -np.inf
+        for i in range(a, b):
+            for d in range(3):
+                v = np.float64(points[i, d])
+                lo[g, d] = min(lo[g, d], v)
+                hi[g, d] = max(hi[g, d], v)
+                mid[g, d] += v
+        for d in range(3):
+            mid[g, d] /= b - a
+    return lo, hi, mid
+
+
+def stats(
+    points: NDArray[np.float32], starts: NDArray[np.intp], stops: NDArray[np.intp]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Boxes (lowest, highest) and centroids (accumulated in float64), (k, 3) each, of the point
+    groups ``points[starts[g]:stops[g]]``, in one pass; zeros for an empty group."""
+    return _stats(
+        np.ascontiguousarray(points), np.asarray(starts, dtype=np.intp), np.asarray(stops, dtype=np.intp)
+    )
+
+
+@numba.njit(cache=True, nogil=True)
 def _bfs(
     out: NDArray[np.int32],
     state: NDArray[np.uint8],
@@ -121,6 +158,7 @@ def _grow(
     starts: NDArray[np.intp],
     small: NDArray[np.bool_],
     codes: NDArray[np.uint8],
+    cand_code: int,
     loose_code: int,
     band_code: int,
     rest_code: int,
@@ -128,7 +166,14 @@ def _grow(
     band_steps: int,
     jump_abs: float,
     jump_rel: float,
-) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp], NDArray[np.bool_]]:
+) -> tuple[
+    NDArray[np.int32],
+    NDArray[np.int64],
+    NDArray[np.intp],
+    NDArray[np.intp],
+    NDArray[np.bool_],
+    NDArray[np.int64],
+]:
     """Kernel of :func:`grow` (long: one pass to split the pixels, two searches, a regrouping).
     Grows ``labels`` in place (byte-sized scratch only: the image-sized arrays dominated its time)."""
     h, w = labels.shape
@@ -141,19 +186,20 @@ def _grow(
     loose_at = np.empty(n, dtype=np.int64)
     band_at = np.empty(n, dtype=np.int64)
     n_loose = n_band = 0
-    for p in range(n):
-        lp = out[p]
-        if lp > 0:
-            if small[lp - 1]:
+    for p in range(n):  # the labels are read only where the codes say a label can be
+        cp = c[p]
+        if cp == cand_code:
+            lp = out[p]
+            if lp > 0 and small[lp - 1]:
                 out[p] = 0
                 state[p] = 1
                 loose_at[n_loose] = p
                 n_loose += 1
-        elif c[p] == loose_code:
+        elif cp == loose_code:
             state[p] = 1
             loose_at[n_loose] = p
             n_loose += 1
-        elif c[p] == band_code:
+        elif cp == band_code:
             state[p] = 2
             band_at[n_band] = p
             n_band += 1
@@ -187,16 +233,21 @@ def _grow(
         if out[p] == 0:
             c[p] = rest_code
     left = np.zeros(n, dtype=np.bool_)
+    n_left = 0
     for t in range(n_loose):
         p = loose_at[t]
-        left[p] = out[p] == 0
-    return out.reshape((h, w)), counts, new_order, new_starts, left.reshape((h, w))
+        if out[p] == 0:
+            left[p] = True
+            loose_at[n_left] = p  # (raster order kept)
+            n_left += 1
+    return out.reshape((h, w)), counts, new_order, new_starts, left.reshape((h, w)), loose_at[:n_left].copy()
 
 
 def grow(
     segs: Segments,
     small: NDArray[np.bool_],
     codes: NDArray[np.uint8],
+    label_code: int,
     loose_code: int,
     band_code: int,
     rest_code: int,
@@ -204,24 +255,27 @@ def grow(
     band_steps: int = 3,
     jump_abs: float = 0.05,
     jump_rel: float = 0.05,
-) -> tuple[Segments, NDArray[np.bool_]]:
+) -> tuple[Segments, NDArray[np.bool_], NDArray[np.int64]]:
     """The components that are not ``small`` (k,) grown breadth-first over the pixels connected
     to them (each step to an 8-neighbour within ``jump_abs + jump_rel * depth`` metres): the small
     components and the ``loose_code`` pixels (edge-on "flying pixels" along an object's silhouette,
     a can's side seen from above, kept out of the labelling so that they cannot glue two objects)
     without limit, then the ``band_code`` pixels (an object's bottom rim on the support) at most
-    ``band_steps`` away; the band pixels no component took are set to ``rest_code`` in ``codes``
-    (in the same pass: no extra sweep of the image). Returns the grown components (small ones empty) and the loose pixels left
-    over (isolated). Linear in the pixels: one pass to seed each search, one breadth-first search.
+    ``band_steps`` away (``label_code``: the code of the labelled pixels, the only ones whose
+    label is read); the band pixels no component took are set to ``rest_code`` in ``codes``
+    (in the same pass: no extra sweep of the image). Returns the grown components (small ones
+    empty) and the loose pixels left over (isolated): their mask and their flat indices in raster
+    order. Linear in the pixels: one pass to seed each search, one breadth-first search.
     ``segs.labels`` is grown in place (it becomes the returned labels)."""
     if not 0 <= band_steps < 255:  # the kernel's step counts are bytes
         raise ConfigError(f"grow: band_steps must be 0-254, got {band_steps}")
-    out, counts, order, starts, left = _grow(
+    out, counts, order, starts, left, left_at = _grow(
         segs.labels,
         segs.order,
         segs.starts,
         np.ascontiguousarray(small, dtype=np.bool_),
         codes,
+        int(label_code),
         int(loose_code),
         int(band_code),
         int(rest_code),
@@ -230,4 +284,112 @@ def grow(
         float(jump_abs),
         float(jump_rel),
     )
-    return Segments(out, counts, order, starts), left
+    return Segments(out, counts, order, starts), left, left_at
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_component(
+    labels: NDArray[np.int32],
+    pix: NDArray[np.intp],
+    group: NDArray[np.int64],
+    n_groups: int,
+    depth: NDArray[np.float32],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    focal: float,
+    radius: float,
+    max_window: int,
+) -> tuple[NDArray[np.int32], NDArray[np.float64]]:
+    """Per group (``group[t]`` of pixel ``pix[t]``, flat) the label of ``labels`` (flat grid) with
+    the nearest camera-frame point within ``radius`` metres, searched in the pixel window that
+    ``radius`` spans at the pixel's depth (at most ``max_window`` pixels each way); 0 for none."""
+    h, w = depth.shape
+    lab = labels.reshape(-1)
+    best = np.full(n_groups, radius * radius)
+    target = np.zeros(n_groups, dtype=np.int32)
+    for t in range(len(pix)):
+        p = pix[t]
+        i, j = p // w, p % w
+        d = np.float64(depth[i, j])
+        x, y = d * fu[j], d * fv[i]
+        near = max(d - radius, 1e-3)
+        r = min(int(focal * radius / near) + 1, max_window)
+        g = group[t]
+        for a in range(max(i - r, 0), min(i + r + 1, h)):
+            for b in range(max(j - r, 0), min(j + r + 1, w)):
+                q = lab[a * w + b]
+                if q <= 0:
+                    continue
+                e = np.float64(depth[a, b])
+                dx, dy, dz = e * fu[b] - x, e * fv[a] - y, e - d
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= best[g]:
+                    best[g] = d2
+                    target[g] = q
+    return target, np.sqrt(best)
+
+
+def nearest_component(
+    labels: NDArray[np.int32],
+    segs: Segments,
+    which: NDArray[np.bool_],
+    depth: NDArray[np.float32],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    focal: float,
+    radius: float,
+    max_window: int = 24,
+) -> NDArray[np.int32]:
+    """For each component of ``segs`` (k,) selected by ``which`` (k,): the label (> 0) of
+    ``labels`` (h, w; other components) with a point within ``radius`` metres of one of its points
+    (the nearest such), else 0. ``focal``: pixels per metre at unit depth on the processing grid
+    (fx / stride). Cost: the selected components' pixels times a window of ``radius`` at their
+    depth (noise: a few hundred pixels)."""
+    k = len(segs.counts) - 1
+    out = np.zeros(k, dtype=np.int32)
+    sel = np.flatnonzero(which)
+    if len(sel) == 0 or radius <= 0:
+        return out
+    counts = segs.counts[sel + 1]
+    starts = segs.starts[sel + 1]
+    idx = np.repeat(starts - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(int(counts.sum()))
+    group = np.repeat(np.arange(len(sel), dtype=np.int64), counts)
+    target, _ = _nearest_component(
+        np.ascontiguousarray(labels, dtype=np.int32),
+        segs.order[idx],
+        group,
+        len(sel),
+        depth,
+        fu,
+        fv,
+        float(focal),
+        float(radius),
+        int(max_window),
+    )
+    out[sel] = target
+    return out
+
+
+def move_components(segs: Segments, into: Segments, target: NDArray[np.int32]) -> tuple[Segments, Segments]:
+    """Move the pixels of each component ``g`` of ``segs`` with ``target[g - 1]`` > 0 into the
+    component ``target[g - 1]`` of ``into`` (appended after its pixels; its labels updated in
+    place). Returns both regrouped; a moved component keeps its label with no pixels."""
+    k = len(segs.counts) - 1
+    moved = target > 0
+    if not moved.any():
+        return segs, into
+    per_pixel = np.repeat(target, segs.counts[1:])
+    go = per_pixel > 0
+    pix, lab = segs.order[go], per_pixel[go].astype(np.int64)
+    counts = segs.counts.copy()
+    counts[1:][moved] = 0
+    rest = Segments(segs.labels, counts, segs.order[~go], np.r_[0, 0, np.cumsum(counts[1:])].astype(np.intp))
+    segs.labels.reshape(-1)[pix] = 0
+    sort = np.argsort(lab, kind="stable")
+    pix, lab = pix[sort], lab[sort]
+    into.labels.reshape(-1)[pix] = lab
+    order = np.insert(into.order, into.starts[lab + 1], pix)
+    starts = into.starts + np.searchsorted(lab, np.arange(len(into.starts)), side="left")
+    new_counts = into.counts + np.bincount(lab, minlength=len(into.counts))
+    assert k == len(rest.counts) - 1
+    return rest, Segments(into.labels, new_counts, order.astype(np.intp), starts.astype(np.intp))

@@ -34,8 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.validation import integer, number
-from perception.cloud import flat_points, grid_depth, rays, seen_through, valid_mask
-from perception.clusters import Cluster, ClusterOptions, FrameState, components
+from perception.cloud import flat_points, grid_depth, keep_freed_memory, rays, seen_through, valid_mask
+from perception.clusters import Cluster, ClusterOptions, FrameState, components, cover_noise
 from perception.errors import ConfigError, FrameError
 from perception.fit import FitConfig, ObjectFit, fit_box, fit_object
 from perception.frames import Intrinsics, RGBDFrame
@@ -49,12 +49,13 @@ from perception.result import (
     to_frame,
     verify_coverage,
 )
-from perception.sanity import intrinsics_warnings, pose_tilt_warning
+from perception.sanity import check_frame, intrinsics_warnings, pose_tilt_warning, upright_camera
 from perception.segment import SegmentConfig
 from perception.table import Plane, Table, TableConfig, find_table
 from perception.workspace import (
     CANDIDATE,
     GRAZING,
+    NOISE,
     OBJECT,
     OUTSIDE,
     ROBOT,
@@ -95,6 +96,7 @@ class PerceptionConfig:
     workspace: Workspace | None = None  # base-frame box; None: the arm's reach (Workspace.reach)
     support_tolerance: float = 0.012  # points this close to the support plane are on it (exempt)
     noise_extent: float = 0.10  # m, a noise component spans at most this (and < segment.min_pixels)
+    noise_attach: float = 0.01  # m, a noise piece this near a component's point joins it (half a 2 cm gap)
     robot_in_view: bool = False  # the robot can be in view: warn when a frame comes without its joints
     table: TableConfig = field(default_factory=TableConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
@@ -111,53 +113,13 @@ class PerceptionConfig:
         number("max_depth", self.max_depth, ConfigError, minimum=self.min_depth)
         number("support_tolerance", self.support_tolerance, ConfigError, positive=True, maximum=0.1)
         number("noise_extent", self.noise_extent, ConfigError, minimum=0.0, maximum=0.5)
+        number("noise_attach", self.noise_attach, ConfigError, minimum=0.0, maximum=0.05)
         number("track_distance", self.track_distance, ConfigError, positive=True)
         if self.workspace is not None and not isinstance(self.workspace, Workspace):
             raise ConfigError(f"workspace: expected a Workspace box, got {self.workspace!r}")
 
     def with_margin(self, margin: float) -> PerceptionConfig:
         return replace(self, fit=replace(self.fit, margin=margin))
-
-
-def check_frame(frame: RGBDFrame) -> NDArray[np.float64] | None:
-    """Check the frame's arrays; returns its camera pose as an exactly orthonormal rigid transform
-    (the nearest rotation to one valid within 1e-4, as the dataset readers accept) or None."""
-    where = frame.source or f"frame {frame.index}"
-    d = frame.depth
-    if not isinstance(d, np.ndarray) or d.ndim != 2:
-        raise FrameError(f"{where}: depth must be a 2-D array, got {getattr(d, 'shape', type(d))}")
-    intr = frame.intrinsics
-    if d.shape != (intr.height, intr.width):
-        raise FrameError(
-            f"{where}: depth is {d.shape[1]}x{d.shape[0]} but the intrinsics say {intr.width}x{intr.height}"
-        )
-    if frame.color is not None and frame.color.shape[:2] != d.shape:
-        raise FrameError(
-            f"{where}: colour is {frame.color.shape[1]}x{frame.color.shape[0]}, depth {d.shape[1]}x{d.shape[0]}"
-        )
-    if frame.T_base_camera is None:
-        return None
-    T = np.array(frame.T_base_camera, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise FrameError(f"{where}: T_base_camera must be a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if (
-        not np.allclose(R.T @ R, np.eye(3), atol=1e-4)
-        or np.linalg.det(R) < 0
-        or not np.allclose(T[3], [0, 0, 0, 1])
-    ):
-        raise FrameError(f"{where}: T_base_camera is not a rigid transform")
-    u, _, vt = np.linalg.svd(R)
-    T[:3, :3] = u @ vt  # the obstacles' rotations are products of this: keep them orthonormal
-    return T
-
-
-def upright_camera() -> NDArray[np.float64]:
-    """``T_base_camera`` when there is neither a pose nor a table: the base frame at the camera,
-    x along the camera's x, z up the image (-y), y forward along the optical axis."""
-    T = np.eye(4)
-    T[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-    return T
 
 
 def _cloud(frame: RGBDFrame, config: PerceptionConfig) -> FrameState:
@@ -187,13 +149,13 @@ def _support(f: FrameState, config: PerceptionConfig, prior: Plane | None) -> No
     """The support surface and the frames: sets ``table`` (None when none is trusted, with a
     warning), ``T_base_camera``, ``T_camera_fit`` and ``pose_source``."""
     tcfg = config.table
-    if f.stride > 1:  # keep the table's sampling in full-resolution pixels
-        tcfg = replace(
-            tcfg,
-            sample_stride=max(1, tcfg.sample_stride // f.stride),
-            refine_stride=max(1, tcfg.refine_stride // f.stride),
-            region_stride=max(1, tcfg.region_stride // f.stride),
-        )
+    # the table's sampling strides are in full-resolution pixels of a 640x480 image: a larger image
+    # is sampled as sparsely (as many points: RANSAC, refinement, region cost what they do at 640x480)
+    scale = max(1.0, math.sqrt(f.z.size * f.area / (640 * 480)))  # full-resolution pixels
+    strides = (tcfg.sample_stride, tcfg.refine_stride, tcfg.region_stride)
+    sample, refine, region = (max(1, int(s * scale / f.stride)) for s in strides)
+    if (sample, refine, region) != strides:
+        tcfg = replace(tcfg, sample_stride=sample, refine_stride=refine, region_stride=region)
     doubt = ""
     try:
         table: Table | None = find_table(
@@ -283,16 +245,15 @@ def _fit(
     for k, c in enumerate(clusters, start=1):
         if c.box is not None:
             part = fit_box(c.box[0], c.box[1], len(c.points), config.fit)
-            fit = ObjectFit([part], part.shape.volume(), part.shape.volume(), 0.0)
+            volume = part.shape.volume()
+            fit = ObjectFit([part], volume, volume, 0.0)
         else:
             core = flat_codes[c.pixels] == CANDIDATE  # the rest: attached flying pixels and rim
-            pts, loose = (c.points, None) if core.all() else (c.points[core], c.points[~core])
-            if len(pts) == 0:
-                pts, loose = c.points, None
+            mask = None if core.all() or not core.any() else core
             if c.standing:
-                fit = fit_object(pts, c.mid[:2] - cam_in_fit[:2], config.fit, free, loose)
+                fit = fit_object(c.points, c.mid[:2] - cam_in_fit[:2], config.fit, free, core=mask)
             else:
-                fit = fit_object(pts, None, free_cfg, None, loose)
+                fit = fit_object(c.points, None, free_cfg, None, core=mask)
         fit_ms.append(fit.ms)
         flat_codes[c.pixels] = OBJECT
         for p, part in enumerate(fit.parts):
@@ -323,29 +284,42 @@ def perceive_frame(
     ``prior``: a table plane (camera frame) from an earlier frame, tried as a RANSAC hypothesis;
     ``robot_mask``: the self-filter for this frame's joints (base-frame points -> on the robot)."""
     config = config or PerceptionConfig()
+    keep_freed_memory()  # once per process (perception.cloud)
     t_start = time.perf_counter()
     f = _cloud(frame, config)
     t_cloud = time.perf_counter()
     _support(f, config, prior)
     t_table = time.perf_counter()
     codes = _classes(f, config, robot_mask)
+    sizes = (config.noise_extent, config.noise_attach)
     opts = ClusterOptions(
-        config.segment, config.fit.small_points, config.fit.rest_height, config.noise_extent
+        config.segment, config.fit.small_points, config.fit.rest_height, *sizes, margin=config.fit.margin
     )
     clusters, n_noise, noise_span = components(f, codes, opts)
     t_segment = time.perf_counter()
     objects, fit_ms = _fit(f, clusters, config, codes)
+    noise: list[PerceivedObstacle] = []
+    boxed: list[Cluster] = []
+    if n_noise:  # the noise inside an obstacle joins it, the rest is boxed (perception.clusters)
+        T_base_fit = f.T_base_camera @ f.T_camera_fit
+        shapes = [(o.object_id or 0, o.shape) for o in objects]
+        if f.table is not None:
+            shapes.insert(0, (0, to_frame(f.table.slab, T_base_fit, validate=False)))
+        boxed = cover_noise(f, codes, clusters, shapes, opts)
+        for j, c in enumerate(boxed, start=1):
+            assert c.box is not None
+            shape = to_frame(
+                fit_box(c.box[0], c.box[1], len(c.points), config.fit).shape, T_base_fit, validate=False
+            )
+            noise.append(PerceivedObstacle(f"noise{j}", "object", shape, None, 0, len(c.points), {}, False))
+            codes.reshape(-1)[c.pixels] = OBJECT  # covered by its box (verify_coverage tests it)
     t_fit = time.perf_counter()
     counts = count_classes(codes)
-    coverage = Coverage(
-        int(counts[1:].sum()),
-        int(counts[OUTSIDE]),
-        int(counts[SUPPORT]),
-        int(counts[ROBOT]),
-        n_noise,
-        int(counts[SUPPORT] + counts[SLAB] + counts[OBJECT]),
-        noise_span,
-    )
+    n_noise = int(counts[NOISE])
+    covered = int(counts[SUPPORT] + counts[SLAB] + counts[OBJECT])
+    outside, support, robot = (int(counts[c]) for c in (OUTSIDE, SUPPORT, ROBOT))
+    span = noise_span if n_noise else 0.0
+    coverage = Coverage(int(counts[1:].sum()), outside, support, robot, n_noise, covered, span)
     timings = {
         "cloud": (t_cloud - t_start) * 1e3,
         "table": (t_table - t_cloud) * 1e3,
@@ -353,7 +327,7 @@ def perceive_frame(
         "fit": (t_fit - t_segment) * 1e3,
         "total": (time.perf_counter() - t_start) * 1e3,
     }
-    return build_result(
+    result = build_result(
         frame,
         f,
         clusters,
@@ -362,9 +336,12 @@ def perceive_frame(
         codes,
         coverage,
         timings,
-        config.table.inlier_threshold,
-        config.support_tolerance,
+        *(config.table.inlier_threshold, config.support_tolerance),
     )
+    result.noise, result.noise_pixels = noise, [c.pixels for c in boxed]
+    result.stats["noise_boxes"] = len(noise)
+    result.stats["obstacles"] += len(noise)
+    return result
 
 
 @dataclass

@@ -23,7 +23,8 @@ class PerceivedObstacle:
     """One superellipsoid obstacle in the robot base frame."""
 
     id: str
-    label: str  # "table" or "object" (anything in the workspace that is not the support)
+    label: str  # "table" or "object" (anything in the workspace that is not the support; the boxes
+    # around isolated noise, ids "noise1", ... and no object_id: perception.clusters.cover_noise)
     shape: Superellipsoid
     object_id: int | None = None  # objects: the tracked object it belongs to
     part: int = 0  # index of the part within its object (lowest first)
@@ -84,11 +85,13 @@ class PerceptionResult:
     object_points_fit: dict[int, NDArray[np.float32]] = field(default_factory=dict)  # fit frame
     object_centres: dict[int, NDArray[np.float64]] = field(default_factory=dict)  # centroids, base frame
     T_base_fit: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))  # fit frame -> base
+    noise: list[PerceivedObstacle] = field(default_factory=list)  # boxes around isolated noise
+    noise_pixels: list[NDArray[np.intp]] = field(default_factory=list)  # each one's grid pixels
 
     @property
     def obstacles(self) -> list[PerceivedObstacle]:
-        """The table (when trusted) first, then every object part."""
-        return ([self.table] if self.table is not None else []) + self.objects
+        """The table (when trusted) first, then every object part, then the noise boxes."""
+        return ([self.table] if self.table is not None else []) + self.objects + self.noise
 
     @property
     def object_ids(self) -> list[int]:
@@ -262,4 +265,7 @@ def verify_coverage(result: PerceptionResult) -> Coverage:
             if o.object_id == oid:
                 ok |= o.shape.contains(pts)
         covered += int(ok.sum())
+    for box, pix in zip(result.noise, result.noise_pixels):
+        pts = flat_points(g.depth, pix, g.intrinsics, g.stride, result.T_base_camera).astype(np.float64)
+        covered += int(box.shape.contains(pts).sum())
     return Coverage(cov.valid, cov.outside, cov.support, cov.robot, cov.noise, covered, cov.noise_max_extent)

@@ -3,15 +3,16 @@
 A part's superellipsoid (table frame, rotated by ``yaw`` about z) has its centre and semi-axes
 from the box around the part's hull vertices in that orientation. For exponent m its level,
 
-    level_m(p) = |r|_inf * (sum_j (|r_j| / |r|_inf)^(2m))^(1/(2m)),   r = (R^T p - mid) / half,
+    level_m(p) = (sum_j |r_j|^(2m))^(1/(2m)),   r = (R^T p - mid) / half,
 
-grows with each absolute local coordinate, so its maximum over the vertices is attained on the
-vertices no other vertex dominates in all three absolute coordinates (:func:`maxima`). Scaling
-the shape by that maximum contains every vertex, hence (the sublevel sets are convex, the
-vertices' hull contains the points) every point; the volume of the scaled shape is
-``prod(2 half) * G(m) * worst_m^3`` with the closed-form ``G(m) = Gamma(1 + 1/(2m))^3 /
-Gamma(1 + 3/(2m))``, so choosing the exponent of the smallest containing shape costs one pass
-over the non-dominated vertices for all candidates at once (no shape objects, no Python loop).
+with every ``|r_j| <= 1`` inside the box (so no rescaling against overflow), is evaluated at every
+vertex for every candidate at once; for the usual exponents (2 m in :data:`POWERS`) the powers are
+a few multiplications, so this beats sorting for the non-dominated vertices (:func:`maxima`, which
+``level`` being monotone in each absolute coordinate would allow). Scaling the shape by the
+maximum contains every vertex, hence (the sublevel sets are convex, the vertices' hull contains
+the points) every point; the volume of the scaled shape is ``prod(2 half) * G(m) * worst_m^3`` with
+the closed-form ``G(m) = Gamma(1 + 1/(2m))^3 / Gamma(1 + 3/(2m))``, so choosing the exponent (and,
+:func:`best_shape`, the yaw among candidates) of the smallest containing shape is one compiled call.
 """
 
 from __future__ import annotations
@@ -66,38 +67,94 @@ def maxima(a: NDArray[np.float64], order: NDArray[np.intp]) -> NDArray[np.intp]:
     return front[:f]
 
 
+POWERS = (2, 3, 4, 6, 8, 16)  # 2 m for the usual exponents: from a table of products, no pow
+
+
+@numba.njit(cache=True, nogil=True)
+def _powers(x: float, out: NDArray[np.float64]) -> None:
+    """``x ** POWERS`` into ``out`` (six multiplications)."""
+    x2 = x * x
+    x3 = x2 * x
+    x4 = x2 * x2
+    x8 = x4 * x4
+    out[0], out[1], out[2], out[3], out[4], out[5] = x2, x3, x4, x3 * x3, x8, x8 * x8
+
+
 @numba.njit(cache=True, nogil=True)
 def _part_levels(
     vertices: NDArray[np.float64], yaw: float, min_semi_axis: float, exponents: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]:
-    """Kernel of :func:`part_levels`: (mid, half, worst level per exponent, front size)."""
+    """Kernel of :func:`part_levels`: (mid, half, worst level per exponent, vertices evaluated).
+
+    Every vertex is evaluated: in the box frame each ``|r_j| <= 1`` (up to rounding), so ``level^(2m) = sum_j
+    |r_j|^(2m)`` needs no rescaling against overflow, and for the usual exponents a few multiplications
+    per coordinate (:data:`POWERS`; cheaper than sorting for :func:`maxima`); one root per exponent."""
     local, lo, hi = yawed(vertices, yaw)
     mid = 0.5 * (lo + hi)
     half = np.maximum(0.5 * (hi - lo), min_semi_axis)
-    n = local.shape[0]
-    offset = np.empty((n, 3))
-    for i in range(n):
-        for k in range(3):
-            offset[i, k] = abs(local[i, k] - mid[k])
-    front = maxima(offset, np.argsort(-offset[:, 0]))
     ne = len(exponents)
-    worst = np.zeros(ne)
+    p = 2.0 * exponents
+    slot = np.full(ne, -1, dtype=np.int64)  # the table entry of each exponent's power, -1: pow
+    for e in range(ne):
+        for j in range(len(POWERS)):
+            if p[e] == POWERS[j]:
+                slot[e] = j
+    top = np.zeros(ne)  # the largest level^(2m)
+    table = np.empty((3, len(POWERS)))
     r = np.empty(3)
-    for q in range(len(front)):
-        i = front[q]
-        big = 0.0
+    for i in range(local.shape[0]):
         for k in range(3):
-            r[k] = offset[i, k] / half[k]
-            big = max(big, r[k])
-        if big <= 0.0:
-            continue
+            r[k] = abs(local[i, k] - mid[k]) / half[k]
+            _powers(r[k], table[k])
         for e in range(ne):
-            p = 2.0 * exponents[e]
-            total = 0.0
-            for k in range(3):
-                total += (r[k] / big) ** p
-            worst[e] = max(worst[e], big * total ** (1.0 / p))
-    return mid, half, worst, len(front)
+            j = slot[e]
+            if j >= 0:
+                total = table[0, j] + table[1, j] + table[2, j]
+            else:
+                total = r[0] ** p[e] + r[1] ** p[e] + r[2] ** p[e]
+            top[e] = max(top[e], total)
+    worst = np.empty(ne)
+    for e in range(ne):
+        worst[e] = top[e] ** (1.0 / p[e])
+    return mid, half, worst, local.shape[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _best_shape(
+    vertices: NDArray[np.float64],
+    yaws: NDArray[np.float64],
+    min_semi_axis: float,
+    exponents: NDArray[np.float64],
+    factors: NDArray[np.float64],
+) -> tuple[int, NDArray[np.float64], NDArray[np.float64], int, float, float]:
+    """Kernel of :func:`best_shape`."""
+    best = (0, np.zeros(3), np.ones(3), 0, 0.0, np.inf)
+    for k in range(len(yaws)):
+        mid, half, worst, _ = _part_levels(vertices, yaws[k], min_semi_axis, exponents)
+        box = 8.0 * half[0] * half[1] * half[2]
+        for e in range(len(exponents)):
+            vol = box * factors[e] * worst[e] ** 3
+            if vol < best[5]:
+                best = (k, mid, half, e, worst[e], vol)
+    return best
+
+
+def best_shape(
+    vertices: NDArray[np.float64],
+    yaws: NDArray[np.float64],
+    min_semi_axis: float,
+    exponents: tuple[float, ...],
+) -> tuple[int, NDArray[np.float64], NDArray[np.float64], int, float, float]:
+    """Of the candidate ``yaws``, and the exponents, the smallest shape containing the vertices
+    (:func:`part_levels` for each yaw; one compiled call): (yaw index, box centre and semi-axes in
+    that yaw's frame, exponent index, largest level, volume of the scaled shape before the margin)."""
+    return _best_shape(
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(yaws, dtype=np.float64),
+        float(min_semi_axis),
+        np.asarray(exponents, dtype=np.float64),
+        volume_factors(exponents),
+    )
 
 
 @lru_cache(maxsize=16)
@@ -131,9 +188,9 @@ def _mean_level(
     p: float,
 ) -> float:
     total = 0.0
+    r = np.empty(3)
     for q in range(len(ids)):
         i = ids[q]
-        r = np.empty(3)
         big = 0.0
         for k in range(3):
             v = 0.0
@@ -144,8 +201,8 @@ def _mean_level(
         if big > 0.0:
             s = 0.0
             for k in range(3):
-                s += (r[k] / big) ** p
-            total += big * s ** (1.0 / p)
+                s += math.pow(r[k] / big, p)
+            total += big * math.pow(s, 1.0 / p)
     return total / max(len(ids), 1)
 
 
@@ -160,4 +217,63 @@ def mean_level(points: NDArray[np.floating], ids: NDArray[np.intp], shape: Super
             np.ascontiguousarray(shape.semi_axes, dtype=np.float64),
             2.0 * float(shape.exponent),
         )
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _levels(
+    points: NDArray[np.floating],
+    ids: NDArray[np.intp],
+    centre: NDArray[np.float64],
+    rotation: NDArray[np.float64],
+    axes: NDArray[np.float64],
+    p: float,
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Level of each of ``points[ids]`` and the side it lies on most (0..5: -x, +x, -y, +y, -z, +z
+    of the shape's frame, by the largest normalised coordinate)."""
+    out = np.empty(len(ids))
+    side = np.empty(len(ids), dtype=np.intp)
+    slot = -1
+    for j in range(len(POWERS)):
+        if p == POWERS[j]:
+            slot = j
+    table = np.empty(len(POWERS))
+    r = np.empty(3)
+    for q in range(len(ids)):
+        i = ids[q]
+        big, arg = 0.0, 0
+        for k in range(3):
+            v = 0.0
+            for d in range(3):
+                v += (np.float64(points[i, d]) - centre[d]) * rotation[d, k]
+            r[k] = abs(v) / axes[k]
+            if r[k] > big:
+                big, arg = r[k], 2 * k + (1 if v > 0 else 0)
+        side[q] = arg
+        if big <= 0.0:
+            out[q] = 0.0
+            continue
+        s = 0.0
+        for k in range(3):  # normalised by the largest, so that far points cannot overflow
+            if slot >= 0:
+                _powers(r[k] / big, table)
+                s += table[slot]
+            else:
+                s += math.pow(r[k] / big, p)
+        out[q] = big * math.pow(s, 1.0 / p)
+    return out, side
+
+
+def levels(
+    points: NDArray[np.floating], ids: NDArray[np.intp], shape: Superellipsoid
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Levels of ``points[ids]`` in ``shape``, and the side of the shape each lies on (0..5: -x,
+    +x, -y, +y, -z, +z of its frame)."""
+    return _levels(
+        np.ascontiguousarray(points),
+        np.asarray(ids, dtype=np.intp),
+        np.ascontiguousarray(shape.center, dtype=np.float64),
+        np.ascontiguousarray(shape.rotation, dtype=np.float64),
+        np.ascontiguousarray(shape.semi_axes, dtype=np.float64),
+        2.0 * float(shape.exponent),
     )

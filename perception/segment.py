@@ -20,8 +20,6 @@ from numpy.typing import NDArray
 from perception.cloud import rays
 from perception.frames import Intrinsics
 
-CELL_POINTS = 3  # points that make a table cell part of a footprint (split_footprint)
-
 
 @dataclass(frozen=True)
 class SegmentConfig:
@@ -139,50 +137,105 @@ def _join(parent: NDArray[np.int32], a: int, b: int) -> None:
         parent[ra] = rb
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _link(
+    mask: NDArray[np.bool_],
+    depth: NDArray[np.float32],
+    labels: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    i: int,
+    j: int,
+    jump_abs: float,
+    jump_rel: float,
+    n_prov: int,
+) -> int:
+    """Give mask pixel (i, j) its provisional label from its W, NW, N and NE neighbours within
+    the depth jump (the threshold is the earlier pixel's), joining theirs, or a new one; returns
+    the number of provisional labels."""
+    w = mask.shape[1]
+    p = i * w + j
+    zc = depth[i, j]
+    lab = 0
+    if j > 0 and mask[i, j - 1]:
+        ze = depth[i, j - 1]
+        if abs(zc - ze) < jump_abs + jump_rel * ze:
+            lab = labels[p - 1]
+    if i > 0:
+        for b in range(max(j - 1, 0), min(j + 2, w)):
+            if not mask[i - 1, b]:
+                continue
+            ze = depth[i - 1, b]
+            if abs(zc - ze) < jump_abs + jump_rel * ze:
+                le = labels[p - w + b - j]
+                if lab == 0:
+                    lab = le
+                elif le != lab:
+                    _join(parent, lab, le)
+    if lab == 0:
+        n_prov += 1
+        parent[n_prov] = n_prov
+        lab = n_prov
+    labels[p] = lab
+    return n_prov
+
+
 @numba.njit(cache=True, nogil=True)  # long: connected components over the pixel grid in one compiled pass
 def _label(
-    mask: NDArray[np.bool_], depth: NDArray[np.float32], jump_abs: float, jump_rel: float
+    mask: NDArray[np.bool_],
+    depth: NDArray[np.float32],
+    jump_abs: float,
+    jump_rel: float,
+    given: NDArray[np.int64],
 ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
     """Labels (h, w), per-label counts (k + 1,), flat indices grouped by label and their slice
     bounds (k + 2,) (see :class:`Segments`): one raster pass with provisional labels and their
-    equivalences (each pixel looks at its W, NW, N and NE neighbours, already labelled; the
-    threshold is the earlier pixel's), then a pass over the mask pixels and a counting sort."""
+    equivalences (:func:`_link`), then a pass over the mask pixels and a counting sort.
+    ``given``: the mask's flat indices in raster order when known (a few leftovers: the image is
+    not swept), else empty."""
     h, w = mask.shape
     labels = np.zeros(h * w, dtype=np.int32)
     parent = np.empty(h * w + 1, dtype=np.int32)  # provisional labels (only the used part is touched)
+    # the raster scan repeats _link's steps written out: so compiled, it is a fifth faster
     parent[0] = 0
-    flat = np.empty(h * w, dtype=np.intp)  # mask pixels in raster order
     n_prov = 0
-    n_mask = 0
-    for i in range(h):
-        for j in range(w):
-            if not mask[i, j]:
-                continue
-            p = i * w + j
-            flat[n_mask] = p
-            n_mask += 1
-            zc = depth[i, j]
-            lab = 0
-            if j > 0 and mask[i, j - 1]:
-                ze = depth[i, j - 1]
-                if abs(zc - ze) < jump_abs + jump_rel * ze:
-                    lab = labels[p - 1]
-            if i > 0:
-                for b in range(max(j - 1, 0), min(j + 2, w)):
-                    if not mask[i - 1, b]:
-                        continue
-                    ze = depth[i - 1, b]
+    if len(given):
+        flat = given
+        n_mask = len(given)
+        for q in range(n_mask):
+            i = given[q] // w
+            n_prov = _link(mask, depth, labels, parent, i, given[q] - i * w, jump_abs, jump_rel, n_prov)
+    else:
+        flat = np.empty(h * w, dtype=np.int64)  # mask pixels in raster order
+        n_mask = 0
+        for i in range(h):
+            for j in range(w):
+                if not mask[i, j]:
+                    continue
+                p = i * w + j
+                flat[n_mask] = p
+                n_mask += 1
+                zc = depth[i, j]
+                lab = 0
+                if j > 0 and mask[i, j - 1]:
+                    ze = depth[i, j - 1]
                     if abs(zc - ze) < jump_abs + jump_rel * ze:
-                        le = labels[p - w + b - j]
-                        if lab == 0:
-                            lab = le
-                        elif le != lab:
-                            _join(parent, lab, le)
-            if lab == 0:
-                n_prov += 1
-                parent[n_prov] = n_prov
-                lab = n_prov
-            labels[p] = lab
+                        lab = labels[p - 1]
+                if i > 0:
+                    for b in range(max(j - 1, 0), min(j + 2, w)):
+                        if not mask[i - 1, b]:
+                            continue
+                        ze = depth[i - 1, b]
+                        if abs(zc - ze) < jump_abs + jump_rel * ze:
+                            le = labels[p - w + b - j]
+                            if lab == 0:
+                                lab = le
+                            elif le != lab:
+                                _join(parent, lab, le)
+                if lab == 0:
+                    n_prov += 1
+                    parent[n_prov] = n_prov
+                    lab = n_prov
+                labels[p] = lab
     # final ids in raster order of each component's first pixel, i.e. in the order of the roots
     # (a root is its set's smallest label and labels are made in raster order); parent[l] < l for
     # a non-root, so one increasing sweep resolves every label to its root's id
@@ -221,7 +274,7 @@ def label_grid(
 ) -> tuple[NDArray[np.int32], int]:
     """Labels (h, w) int32: 0 outside ``mask``, 1..k per depth-connected component (in raster order
     of their first pixel), and k."""
-    labels, counts, _, _ = _label(mask, depth, float(jump_abs), float(jump_rel))
+    labels, counts, _, _ = _label(mask, depth, float(jump_abs), float(jump_rel), np.zeros(0, np.int64))
     return labels, len(counts) - 1
 
 
@@ -242,96 +295,14 @@ class Segments:
         return self.order[self.starts[label] : self.starts[label + 1]]
 
 
-def segment(mask: NDArray[np.bool_], depth: NDArray[np.float32], config: SegmentConfig) -> Segments:
-    """Label the mask (h, w) by depth-aware connectivity and group pixels per label. A mask
-    covering a small part of the image (the leftovers labelled after the main pass) is labelled
-    on its bounding box only, and its flat indices mapped back."""
-    h, w = mask.shape
-    rows = np.flatnonzero(mask.any(axis=1))
-    if len(rows) == 0:
-        return Segments(
-            np.zeros((h, w), np.int32), np.zeros(1, np.int64), np.zeros(0, np.intp), np.zeros(2, np.intp)
-        )
-    cols = np.flatnonzero(mask.any(axis=0))
-    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-    if (r1 - r0) * (c1 - c0) > 0.5 * h * w:
-        return Segments(*_label(mask, depth, float(config.jump_abs), float(config.jump_rel)))
-    sub = np.ascontiguousarray(mask[r0:r1, c0:c1])
-    labels, counts, order, starts = _label(
-        sub, np.ascontiguousarray(depth[r0:r1, c0:c1]), float(config.jump_abs), float(config.jump_rel)
-    )
-    full = np.zeros((h, w), np.int32)
-    full[r0:r1, c0:c1] = labels
-    sw = c1 - c0
-    order = (order // sw + r0) * w + (order % sw + c0)
-    return Segments(full, counts, order.astype(np.intp), starts)
-
-
-@numba.njit(cache=True, nogil=True)
-def _cells(
-    xy: NDArray[np.floating], cell: np.float32, max_cells: int, core: NDArray[np.bool_], need: int
-) -> tuple[NDArray[np.int64], NDArray[np.uint8]]:
-    """Flat index of each point's ``cell``-sized table cell and the occupancy grid: 1 where at
-    least ``need`` (< 255) of the ``core`` points fall (empty when it would have more than
-    ``max_cells`` cells)."""
-    n = xy.shape[0]
-    x0, y0 = xy[:, 0].min(), xy[:, 1].min()
-    ci = np.empty(n, dtype=np.int64)
-    cj = np.empty(n, dtype=np.int64)
-    nx = ny = 0
-    for k in range(n):
-        ci[k] = int(np.floor((xy[k, 0] - x0) / cell))
-        cj[k] = int(np.floor((xy[k, 1] - y0) / cell))
-        nx = max(nx, ci[k] + 1)
-        ny = max(ny, cj[k] + 1)
-    if nx * ny > max_cells:
-        return ci[:0], np.zeros((0, 0), dtype=np.uint8)
-    grid = np.zeros((nx, ny), dtype=np.uint8)
-    for k in range(n):
-        if core[k] and grid[ci[k], cj[k]] < need:  # counts saturate at need: bytes suffice
-            grid[ci[k], cj[k]] += 1
-        ci[k] = ci[k] * ny + cj[k]
-    flat = grid.reshape(-1)
-    for q in range(len(flat)):
-        flat[q] = 1 if flat[q] >= need else 0
-    return ci, grid
-
-
-def split_footprint(
-    xy: NDArray[np.floating], cell: float, min_points: int, core: NDArray[np.bool_] | None = None
-) -> NDArray[np.int32]:
-    """Split one component by its footprint on the table: labels (k,) 0.. of the 8-connected
-    groups of ``cell``-sized table cells occupied by ``CELL_POINTS`` of the ``core`` points (default
-    all) under the points (k, >= 2; x and y used), table frame, metres.
-
-    Objects that touch in the image only through perspective (a bowl in front of a drill) stand
-    apart on the table; objects that really touch stay together (the fitter splits them). The
-    non-core points (flying pixels attached to the component) and stray points do not occupy
-    cells, so they cannot bridge a gap; each takes the group of an occupied cell next to its own,
-    else the largest group.
-    Groups with fewer than ``min_points`` points join the largest group (no point is dropped)."""
-    import cv2
-
-    if len(xy) == 0:
-        return np.zeros(0, dtype=np.int32)
-    # a cell is occupied by at least CELL_POINTS core points: a stray flying pixel in a gap is not
-    # a surface (every real face projects densely: a face seen edge-on falls into a thin row of cells)
-    mask = np.ones(len(xy), dtype=np.bool_) if core is None else np.ascontiguousarray(core, dtype=np.bool_)
-    flat, grid = _cells(xy, np.float32(cell), 4_000_000, mask, CELL_POINTS)
-    if grid.size == 0:  # absurdly spread (noise): leave it whole
-        return np.zeros(len(xy), dtype=np.int32)
-    n, cc = cv2.connectedComponents(grid, connectivity=8)
-    if n <= 2:
-        return np.zeros(len(xy), dtype=np.int32)
-    lab = cc.reshape(-1)[flat] - 1
-    if (lab < 0).any():
-        near = cv2.dilate(cc.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int64)
-        lab = np.where(lab < 0, near.reshape(-1)[flat] - 1, lab)
-    counts = np.bincount(lab[lab >= 0], minlength=n - 1)
-    big = counts >= min_points
-    if not big.any():
-        return np.zeros(len(xy), dtype=np.int32)
-    remap = np.cumsum(big) - 1
-    remap[~big] = remap[int(np.argmax(counts))]
-    lab = np.where(lab < 0, int(np.argmax(counts)), lab)
-    return remap[lab].astype(np.int32)
+def segment(
+    mask: NDArray[np.bool_],
+    depth: NDArray[np.float32],
+    config: SegmentConfig,
+    pixels: NDArray[np.int64] | None = None,
+) -> Segments:
+    """Label the mask (h, w) by depth-aware connectivity and group pixels per label. ``pixels``:
+    the mask's flat indices in raster order when the caller has them (the few leftovers of
+    :func:`perception.grow.grow`): only those are visited."""
+    given = np.zeros(0, np.int64) if pixels is None else np.ascontiguousarray(pixels, dtype=np.int64)
+    return Segments(*_label(mask, depth, float(config.jump_abs), float(config.jump_rel), given))

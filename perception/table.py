@@ -28,6 +28,7 @@ from perception.cloud import pixel_points, rays, sample_points
 from perception.errors import FrameError
 from perception.frames import Intrinsics
 from perception.geometry import convex_hull, min_area_angle, oriented_box, rot_z
+from perception.plane_fit import band_moments, sample_moments
 from perception.support import Choice, SupportConfig, choose, judge
 
 
@@ -204,47 +205,6 @@ def ransac_planes(
     return [(Plane(normals[b].copy(), float(offsets[b])), int(c)) for b, c in zip(picks, counts)]
 
 
-@numba.njit(cache=True, nogil=True)
-def _band_moments(
-    z: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-    fu: NDArray[np.float32],
-    fv: NDArray[np.float32],
-    step: int,
-    normal: NDArray[np.float64],
-    offset: float,
-    threshold: float,
-) -> tuple[int, NDArray[np.float64], NDArray[np.float64]]:
-    """Count, sum (3,) and sum of outer products (3, 3) of the grid points (every ``step``-th row
-    and column) within ``threshold`` of the plane, float64."""
-    n0, n1, n2 = normal[0], normal[1], normal[2]
-    count = 0
-    sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0
-    for i in range(0, z.shape[0], step):
-        v = np.float64(fv[i])
-        for j in range(0, z.shape[1], step):
-            if not valid[i, j]:
-                continue
-            d = np.float64(z[i, j])
-            x = d * fu[j]
-            y = d * v
-            if abs(n0 * x + n1 * y + n2 * d + offset) >= threshold:
-                continue
-            count += 1
-            sx += x
-            sy += y
-            sz += d
-            sxx += x * x
-            sxy += x * y
-            sxz += x * d
-            syy += y * y
-            syz += y * d
-            szz += d * d
-    s = np.array([sx, sy, sz])
-    ss = np.array([[sxx, sxy, sxz], [sxy, syy, syz], [sxz, syz, szz]])
-    return count, s, ss
-
-
 def refine_plane(
     z: NDArray[np.float32],
     valid: NDArray[np.bool_],
@@ -261,7 +221,7 @@ def refine_plane(
     conditioned)."""
     fu, fv = rays(intr, stride)
     for _ in range(iterations):
-        count, s, ss = _band_moments(
+        count, s, ss = band_moments(
             z, valid, fu, fv, int(step), plane.normal, float(plane.offset), float(threshold)
         )
         if count < 3:
@@ -336,13 +296,13 @@ def table_slab(
 def refine_on_sample(sample: NDArray[np.float32], plane: Plane, band: float, iterations: int = 2) -> Plane:
     """Least-squares plane through the sample points (k, 3) within ``band`` of ``plane`` (a RANSAC
     hypothesis from three points is tilted by their noise), keeping the orientation."""
-    pts = np.asarray(sample, dtype=np.float64)
+    pts = np.ascontiguousarray(sample, dtype=np.float32)
     for _ in range(iterations):
-        inl = pts[np.abs(pts @ plane.normal + plane.offset) < band]
-        if len(inl) < 3:
+        count, s, ss = sample_moments(pts, plane.normal, float(plane.offset), float(band))
+        if count < 3:
             break
-        mid = inl.mean(axis=0)
-        n = np.linalg.eigh(np.cov((inl - mid).T))[1][:, 0]
+        mid = s / count
+        n = np.linalg.eigh(ss / count - np.outer(mid, mid))[1][:, 0]  # smallest eigenvector of the scatter
         if n @ plane.normal < 0:
             n = -n
         plane = Plane(n, float(-n @ mid))

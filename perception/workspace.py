@@ -92,7 +92,7 @@ def _classify(
     centre x, y, cos, sin of the yaw, half x, y (grown);
     ``slab``: centre x, y, z, cos, sin of its yaw, 1/a, 1/b, 1/c (semi-axes, m = 2), table frame."""
     h, w = z.shape
-    out = np.zeros((h, w), dtype=np.uint8)
+    out = np.empty((h, w), dtype=np.uint8)  # every pixel written
     # a point is d * (fu[j], fv[i], 1): each transformed coordinate is d * (col[j] + row[i]) + t,
     # the column and row terms computed once (6 rows: base x y z, table x y z)
     M = np.empty((6, 4))
@@ -102,56 +102,62 @@ def _classify(
     for r in range(6):
         for j in range(w):
             col[r, j] = M[r, 0] * fu[j]
-    row = np.empty(6)
+    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
+    lim = 1.0 - 1e-6
     for i in range(h):
-        for r in range(6):
-            row[r] = M[r, 1] * fv[i] + M[r, 2]
-        for j in range(w):
-            if not valid[i, j]:
-                continue
-            d = np.float64(z[i, j])
-            b0 = d * (col[0, j] + row[0]) + M[0, 3]
-            b1 = d * (col[1, j] + row[1]) + M[1, 3]
-            b2 = d * (col[2, j] + row[2]) + M[2, 3]
-            if b0 < box[0] or b0 > box[3] or b1 < box[1] or b1 > box[4] or b2 < box[2] or b2 > box[5]:
-                out[i, j] = 1  # OUTSIDE
-                continue
-            code = 4  # CANDIDATE
-            if has_table:
-                tx = d * (col[3, j] + row[3]) + M[3, 3]
-                ty = d * (col[4, j] + row[4]) + M[4, 3]
-                tz = d * (col[5, j] + row[5]) + M[5, 3]
-                dx, dy = tx - rect[0], ty - rect[1]
-                u = dx * rect[2] + dy * rect[3]
-                v = -dx * rect[3] + dy * rect[2]
-                if tz < -tol or (tz <= tol and abs(u) <= rect[4] and abs(v) <= rect[5]):
-                    # support and slab points pass the slab's own test (margin: float32 depths,
-                    # later checks), so that every one of them is inside the table obstacle
-                    dx, dy = tx - slab[0], ty - slab[1]
-                    qa = (dx * slab[3] + dy * slab[4]) * slab[5]
-                    qb = (-dx * slab[4] + dy * slab[3]) * slab[6]
-                    qc = (tz - slab[2]) * slab[7]
-                    qa, qb, qc = qa * qa, qb * qb, qc * qc
-                    if qa * qa + qb * qb + qc * qc <= 1.0 - 1e-6:
-                        if tz < -tol:
-                            code = 3  # SLAB
-                        else:
-                            code = 9 if tz > band else 2  # BAND or SUPPORT
-            if code == 4 and max_tan > 0:
-                zc = z[i, j]
+        r0, r1, r2 = M[0, 1] * fv[i] + M[0, 2], M[1, 1] * fv[i] + M[1, 2], M[2, 1] * fv[i] + M[2, 2]
+        r3, r4, r5 = M[3, 1] * fv[i] + M[3, 2], M[4, 1] * fv[i] + M[4, 2], M[5, 1] * fv[i] + M[5, 2]
+        zi, vi, oi = z[i], valid[i], out[i]
+        for j in range(w):  # every test computed, then one choice: no branch on the data
+            d = np.float64(zi[j])
+            b0 = d * (c0[j] + r0) + M[0, 3]
+            b1 = d * (c1[j] + r1) + M[1, 3]
+            b2 = d * (c2[j] + r2) + M[2, 3]
+            inbox = (b0 >= box[0]) & (b0 <= box[3]) & (b1 >= box[1]) & (b1 <= box[4])
+            inbox = inbox & (b2 >= box[2]) & (b2 <= box[5])
+            tx = d * (c3[j] + r3) + M[3, 3]
+            ty = d * (c4[j] + r4) + M[4, 3]
+            tz = d * (c5[j] + r5) + M[5, 3]
+            dx, dy = tx - rect[0], ty - rect[1]
+            u = dx * rect[2] + dy * rect[3]
+            v = -dx * rect[3] + dy * rect[2]
+            below = tz < -tol
+            near = (tz <= tol) & (abs(u) <= rect[4]) & (abs(v) <= rect[5])
+            # support and slab points pass the slab's own test (margin: float32 depths, later
+            # checks), so that every one of them is inside the table obstacle
+            ex, ey = tx - slab[0], ty - slab[1]
+            qa = (ex * slab[3] + ey * slab[4]) * slab[5]
+            qb = (-ex * slab[4] + ey * slab[3]) * slab[6]
+            qc = (tz - slab[2]) * slab[7]
+            qa, qb, qc = qa * qa, qb * qb, qc * qc
+            in_slab = qa * qa + qb * qb + qc * qc <= lim
+            code = np.uint8(4)  # CANDIDATE
+            if has_table & (below | near) & in_slab:
+                code = (
+                    np.uint8(3) if below else (np.uint8(9) if tz > band else np.uint8(2))
+                )  # SLAB BAND SUPPORT
+            if not inbox:
+                code = np.uint8(1)  # OUTSIDE
+            if not vi[j]:
+                code = np.uint8(0)  # INVALID
+            oi[j] = code
+        if max_tan > 0:  # the candidates seen edge-on: GRAZING
+            for j in range(w):
+                if oi[j] != 4:
+                    continue
+                zc = zi[j]
                 if (
                     0 < j < w - 1
-                    and valid[i, j - 1]
-                    and valid[i, j + 1]
-                    and abs(z[i, j + 1] - z[i, j - 1]) > max_tan * (zc * foot_u)
+                    and vi[j - 1]
+                    and vi[j + 1]
+                    and abs(zi[j + 1] - zi[j - 1]) > max_tan * (zc * foot_u)
                 ) or (
                     0 < i < h - 1
                     and valid[i - 1, j]
                     and valid[i + 1, j]
                     and abs(z[i + 1, j] - z[i - 1, j]) > max_tan * (zc * foot_v)
                 ):
-                    code = 5  # GRAZING
-            out[i, j] = code
+                    oi[j] = 5
     return out
 
 

@@ -185,6 +185,13 @@ def report(r: Run, stride: int) -> None:
         + f"; workspace points {[c.workspace for c in covs]}, support {[c.support for c in covs]}, "
         f"noise {[c.noise for c in covs]}; support trusted {[res.table is not None for _, res, _ in r.results]}"
     )
+    print(
+        "   noise boxes per frame (isolated pixels outside every other obstacle) "
+        + str([len(res.noise) for _, res, _ in r.results])
+        + ", volume "
+        + str([round(sum(o.shape.volume() for o in res.noise) * 1e6, 1) for _, res, _ in r.results])
+        + " cm^3"
+    )
     exps: dict[float, int] = {}
     for _, res, _ in r.results:
         for o in res.objects:

@@ -23,7 +23,7 @@ from perception.perceive import (
     verify_coverage,
 )
 from perception.scene_kinds import WALL_ID, crowded_scene, make, pca_ellipsoid_volume, score
-from perception.workspace import OUTSIDE, Workspace
+from perception.workspace import NOISE, OUTSIDE, Workspace
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = REPO.parent / "shared" / "data"
@@ -43,12 +43,11 @@ def test_every_kind_is_covered_with_a_trusted_support(kind: str, pose: bool) -> 
     assert cov.support > 0 and cov.covered >= cov.support  # the support band is inside the slab
     sc = score(res, r, crowded_scene()[1] if kind != "bin" else None)
     # every object's points are inside an obstacle, the support band included (the table slab
-    # holds it); the only points left out are bounded noise: single pixels of an occluded sliver
-    # (crowded at 640x480: 3 of the flat box's 477 points, 99.37 % inside)
-    for o in sc["objects"]:
-        assert o["inside"] + o["noise"] >= 0.995 and o["inside"] >= 0.99, o
-    if kind != "crowded":
-        assert sc["min_inside"] >= 0.995, sc["objects"]
+    # holds it); isolated pixels (an occluded sliver of the crowded flat box, 3 of its 477 points)
+    # are inside their obstacle or a small noise box (perception.clusters.cover_noise)
+    assert sc["min_inside"] >= 0.995, sc["objects"]
+    # the noise counted is exactly what is left out of every obstacle
+    assert res.grid is not None and cov.noise == int((res.grid.codes == NOISE).sum())
     assert sc["object_volume"] <= sc["pca_volume"]  # no larger than plain PCA ellipsoids
 
 
@@ -58,11 +57,14 @@ def test_bin_walls_are_obstacles_and_its_floor_the_support() -> None:
     assert res.grid is not None and res.plane is not None
     walls = (r.instances == WALL_ID) & (r.frame.depth > 0)
     labels = res.point_labels()
-    from perception.workspace import NOISE, OUTSIDE
 
     assert walls.sum() > 1000 and (labels[walls] > 0).mean() > 0.85  # wall pixels belong to obstacles
     codes = res.grid.codes[walls]
-    assert np.all((labels[walls] >= 0) | (codes == OUTSIDE) | (codes == NOISE))  # the rest: support band
+    boxed = np.zeros(res.grid.codes.size, dtype=bool)  # isolated pixels inside their noise boxes
+    for pix in res.noise_pixels:
+        boxed[pix] = True
+    boxed = boxed.reshape(res.grid.codes.shape)[walls]
+    assert np.all((labels[walls] >= 0) | (codes == OUTSIDE) | (codes == NOISE) | boxed)  # rest: support band
     assert abs(res.plane.offset - r.T_base_camera[2, 3]) < 0.01
 
 

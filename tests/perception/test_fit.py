@@ -228,3 +228,55 @@ def test_the_exponent_is_the_smallest_containing_shape_rounder_for_a_ball() -> N
             trial = Superellipsoid(part.shape.center, part.shape.semi_axes, m, part.shape.rotation)
             grown = trial.volume() * float(trial.level(verts).max() * (1 + cfg.margin)) ** 3
             assert part.shape.volume() <= grown * (1 + 1e-6)
+
+
+def _visible_half_ball(rng: np.random.Generator, n: int = 3000) -> tuple[np.ndarray, np.ndarray]:
+    """A 4 cm ball resting on the table, seen from +x and 45 deg above: the points facing the camera."""
+    d = rng.normal(size=(4 * n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    toward = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    seen = d[d @ toward > 0.1][:n]
+    return seen * 0.04 + [0.5, 0.0, 0.04], d * 0.04 + [0.5, 0.0, 0.04]
+
+
+def test_a_ball_seen_from_one_side_is_filled_round_by_its_reflection() -> None:
+    seen, whole = _visible_half_ball(np.random.default_rng(12))
+    fit = fit_object(seen, np.array([-1.0, 0.0]), FitConfig())  # the camera looks along -x
+    assert len(fit.parts) == 1 and fit.parts[0].shape.exponent <= 1.5  # round, not a prism
+    assert np.all(_covered(fit, seen, 0.05) <= 1.0 + 1e-9)
+    assert fit.parts[0].shape.contains(whole).mean() > 0.97  # the hidden back and bottom too
+    assert fit.volume < 1.6 * 4 / 3 * np.pi * 0.04**3
+
+
+def test_flying_pixels_get_thin_parts_of_their_own_and_stay_covered() -> None:
+    rng = np.random.default_rng(13)
+    core = _box_surface([0.08, 0.08, 0.12], [0.5, 0.0, 0.0], 4000, rng)
+    streak = np.column_stack(  # a silhouette streak along the view, just beside the box's +y face
+        [
+            rng.uniform(0.46, 0.60, 60),
+            np.full(60, 0.043) + rng.normal(0, 0.0005, 60),
+            rng.uniform(0.01, 0.11, 60),
+        ]
+    )
+    tails = fit_object(core, np.array([-1.0, 0.0]), FitConfig(tails=True), loose=streak)
+    one = fit_object(core, np.array([-1.0, 0.0]), FitConfig(max_parts=1, tails=True), loose=streak)  # no room
+    assert any(p.tail for p in tails.parts) and not any(p.tail for p in one.parts)
+    assert tails.volume < one.volume
+    everything = np.vstack([core, streak])
+    assert np.all(_covered(tails, everything, 0.05) <= 1.0 + 1e-9)
+    assert sum(p.points for p in tails.parts) == len(everything)
+    # the core mask gives the same fit as the split arrays
+    mask = np.r_[np.ones(len(core), bool), np.zeros(len(streak), bool)]
+    same = fit_object(everything, np.array([-1.0, 0.0]), FitConfig(tails=True), core=mask)
+    assert [p.shape.center.tolist() for p in same.parts] == [p.shape.center.tolist() for p in tails.parts]
+
+
+def test_fitting_is_deterministic() -> None:
+    rng = np.random.default_rng(14)
+    pts = _box_surface([0.2, 0.1, 0.3], [0.5, 0.0, 0.0], 6000, rng, 0.4).astype(np.float32)
+    loose = pts[:300] + np.float32(0.01)
+    fits = [fit_object(pts, np.array([1.0, 0.2]), FitConfig(), loose=loose) for _ in range(3)]
+    for f in fits[1:]:
+        assert [p.shape.center.tolist() + p.shape.semi_axes.tolist() for p in f.parts] == [
+            p.shape.center.tolist() + p.shape.semi_axes.tolist() for p in fits[0].parts
+        ]

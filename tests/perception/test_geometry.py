@@ -34,3 +34,20 @@ def test_in_convex_hull_with_a_margin() -> None:
 def test_centroid_in_float64() -> None:
     pts = (np.random.default_rng(1).normal(size=(10000, 3)) + [1e3, 0, 0]).astype(np.float32)
     assert np.allclose(centroid(pts), pts.astype(np.float64).mean(axis=0), rtol=0, atol=1e-9)
+
+
+def test_polygon_min_area_yaw_matches_opencv() -> None:
+    import cv2
+
+    from perception.geometry import polygon_min_area_yaw
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        xy = rng.normal(0, 1, (200, 2)) * rng.uniform(0.2, 1.0, 2) @ np.linalg.qr(rng.normal(size=(2, 2)))[0]
+        hull = convex_hull(xy)
+        yaw = polygon_min_area_yaw(hull)
+        c, s = np.cos(yaw), np.sin(yaw)
+        u, v = xy @ [c, s], xy @ [-s, c]
+        area = np.ptp(u) * np.ptp(v)
+        (_, _), (w, h), _ = cv2.minAreaRect(xy.astype(np.float32))
+        assert area <= w * h * (1 + 1e-4)

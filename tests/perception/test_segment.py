@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from perception.footprint import split_footprint
 from perception.frames import Intrinsics
-from perception.segment import SegmentConfig, label_grid, object_mask, segment, split_footprint
+from perception.segment import SegmentConfig, label_grid, object_mask, segment
 
 EIGHT = np.ones((3, 3), dtype=int)
 
