@@ -15,6 +15,13 @@ subscriber therefore costs dropped frames (counted), never a growing queue or a 
 
 Frame stamps: the SDK's timestamp when its domain is the host clock (system or global time, ms),
 else the host time at arrival (a recording's device clock means nothing to the receiver).
+
+Looped playback: the SDK's own repeat (``repeat_playback``) sometimes stops for good at the end of
+the file (status ``stopped``, no frameset ever again; seen about once in 10 s with the bundled
+0.17 s recording, more often when the reader is late, e.g. while the machine is loaded). A
+recording that plays "as if live" must not fall silent, so a looped playback that delivers no
+frameset for ``stall`` s (three frame periods of the recording, at least ``PLAYBACK_STALL``) is
+restarted from its start (``pipeline.stop`` then ``start``, a few ms; counted as ``restarts``).
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ NO_SDK = (
     "pyrealsense2 (the RealSense SDK's Python wrapper) is not installed: "
     "pip install 'ppc-pipeline[realsense]' (wheels: Linux x86_64/aarch64, Windows, macOS)"
 )
+PLAYBACK_STALL = 0.5  # s: a looped recording silent this long is restarted (module docstring)
 
 
 @dataclass(frozen=True)
@@ -95,6 +103,7 @@ class RealSense:
             c = config
             cfg.enable_stream(rs.stream.depth, c.width, c.height, rs.format.z16, c.fps)
             cfg.enable_stream(rs.stream.color, c.width, c.height, rs.format.rgb8, c.fps)
+        self.cfg = cfg
         self.pipeline = rs.pipeline()
         try:
             profile = self.pipeline.start(cfg)
@@ -106,13 +115,21 @@ class RealSense:
         self.depth_scale = float(device.first_depth_sensor().get_depth_scale())  # m per unit
         self.align = rs.align(rs.stream.color)
         self.playback = device.as_playback() if config.playback is not None else None
+        fps = max(s.fps() for s in profile.get_streams())  # Hz of the recording (or the device)
+        self.stall = max(PLAYBACK_STALL, 3.0 / fps) if fps > 0 else PLAYBACK_STALL  # s
         self.dropped = 0
+        self.restarts = 0  # looped playbacks restarted after a stall (module docstring)
 
     def next(self, timeout: float) -> tuple[NDArray[np.uint8], NDArray[np.uint16], Any, float, int] | None:
         """(colour RGB, aligned depth, colour intrinsics, stamp s, frame number) of the newest
-        frameset, or None when none came within ``timeout`` s."""
-        ok, frames = self.pipeline.try_wait_for_frames(int(timeout * 1000))
+        frameset, or None when none came within ``timeout`` s (a looped playback: within its
+        ``stall`` time, after which it is restarted)."""
+        looped = self.playback is not None and self.config.loop
+        wait = min(timeout, self.stall) if looped else timeout
+        ok, frames = self.pipeline.try_wait_for_frames(int(wait * 1000))
         if not ok:
+            if looped:
+                self.restart()
             return None
         while True:  # keep only the newest: older queued framesets are dropped, not published late
             newer = self.pipeline.poll_for_frames()
@@ -132,6 +149,23 @@ class RealSense:
         stamp = frames.get_timestamp() / 1000.0 if host and self.playback is None else time.time()
         d = np.array(np.asanyarray(depth.get_data()), dtype=np.uint16)
         return rgb, d, intr, stamp, int(frames.get_frame_number())
+
+    def restart(self) -> None:
+        """Play the recording again from its start (the SDK's repeat stopped, module docstring).
+        A failed restart is reported and tried again on the next call of :meth:`next`."""
+        try:
+            self.pipeline.stop()
+        except RuntimeError:  # already stopped
+            pass
+        try:
+            profile = self.pipeline.start(self.cfg)
+        except RuntimeError as exc:
+            print(f"ppc camera-node: --playback {self.config.playback}: restart failed ({exc})",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            time.sleep(self.stall)  # not a busy loop while the file stays unreadable
+            return
+        self.playback = profile.get_device().as_playback()
+        self.restarts += 1
 
     def ended(self) -> bool:
         """A recording played to its end (never for a live camera or a looped recording)."""
@@ -197,6 +231,7 @@ class CameraNode:
             "playback": self.config.playback,
             "published": self.published,
             "dropped_frames": self.camera.dropped,
+            "playback_restarts": self.camera.restarts,
             "sizes": sorted(f"{w}x{h}" for w, h in self.sizes),
             "rate_hz": float(1.0 / np.median(dt)) if dt.size and np.median(dt) > 0 else None,
             "depth_scale": 1.0 / self.camera.depth_scale,

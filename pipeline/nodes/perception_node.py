@@ -18,6 +18,12 @@ frame is matched to the time it is perceived (the arm the motion node simulates 
 Each set carries the frame's perception warnings; ``<prefix>/perception/state`` reports the
 node's counts (:class:`pipeline.protocol.perception_state.PerceptionState`). The liveliness token
 is declared by :meth:`PerceptionNode.start` once every subscriber and queryable is up.
+
+Ready means fast: a live node's :meth:`PerceptionNode.start` first perceives synthetic frames as
+it perceives a camera's (:func:`pipeline.nodes.live_frames.warm_up_live`), so that no numba kernel
+compiles on the first real frame; it subscribes to frames only then (none queue up meanwhile).
+A live frame's set is stamped with the frame's capture time, and a first frame that took 20 s to
+perceive gave a set the motion node rightly refused as stale. Live frames: only the newest waiting one is taken.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ from perception.self_filter import SelfFilter, SelfFilterConfig, perceive_filter
 from pipeline.bus import Bus
 from pipeline.errors import NodeError
 from pipeline.nodes.joint_track import SOURCES, JointTrack
+from pipeline.nodes.live_frames import live_frame, warm_up_live
 from pipeline.protocol import ObstacleSet, ProtocolError, RGBDMessage
 from pipeline.protocol.obstacles import MAX_WARNING_CHARS, MAX_WARNINGS
 from pipeline.protocol.perception_state import PerceptionState
@@ -152,10 +159,14 @@ class PerceptionNode:
         self._last_joints = "off" if self.self_filter is None else "none"
         self._live: list[RGBDMessage | None] = [None]
         self._arrived = threading.Event()
+        self.warm_up_s: float | None = None
 
     def start(self) -> None:
-        """Declare queryables and subscribers, then the liveliness token: a client that sees
-        ``<prefix>/alive/perception`` can send a frame at once and it is received."""
+        """Warm up (module docstring), declare queryables and subscribers, then the liveliness
+        token: a client that sees ``<prefix>/alive/perception`` can send a frame at once and it is
+        received and perceived without compiling anything."""
+        if not self.config.dataset:  # live: a frame's set ages from its capture (a replay's from its sending)
+            self.warm_up_s = warm_up_live(getattr(self.perceiver, "config", None), self.self_filter)
         self.bus.serve_latest(self.keys.obstacles, lambda: self._latest)
         self.bus.serve_latest(self.keys.perception_state, lambda: self._latest_state)
         if self.track is not None:
@@ -364,8 +375,6 @@ class PerceptionNode:
     def run_live(self, stop: threading.Event) -> None:
         """Perceive frames arriving on ``rgbd_key`` (subscribed by :meth:`start`); when perception
         is slower than the camera, only the newest frame is taken."""
-        from perception.frames import Intrinsics, RGBDFrame
-
         while not stop.is_set():
             if not self._arrived.wait(0.1):
                 if self._state_due:
@@ -375,19 +384,7 @@ class PerceptionNode:
             msg, self._live[0] = self._live[0], None
             if msg is None:
                 continue
-            h, w = msg.depth.shape
-            intr = Intrinsics(w, h, msg.fx, msg.fy, msg.cx, msg.cy, msg.depth_scale)
-            frame = RGBDFrame(
-                msg.depth_m(),
-                intr,
-                msg.color,
-                msg.T_base_camera,
-                msg.stamp,
-                msg.frame,
-                f"{msg.frame:06d}",
-                "live",
-            )
-            p = self.perceive(frame, live=True)
+            p = self.perceive(live_frame(msg), live=True)
             if p is not None:
                 self.publish(p)
                 self.record(p)
@@ -405,6 +402,7 @@ class PerceptionNode:
             "rejected_by_reason": dict(self.rejected),
             "warned_frames": self.warned_frames,
             "joints_by_source": dict(self.joint_sources),
+            "warm_up_s": None if self.warm_up_s is None else round(self.warm_up_s, 3),
         }
 
 
