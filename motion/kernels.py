@@ -411,3 +411,19 @@ def signal_at(p, C, A, R, par, u):
     ok = evaluate(p, C, A, R, par, geo, offset, normal)
     _signal(u, par, geo, offset, normal)
     return ok
+
+
+@njit(cache=True)
+def levels_at(p, C, A, R, m, out):
+    """out[k] = level L_k(p) = h_k^(1/2m_k) of point p (n,) for each obstacle (C, A, R, m as in the
+    module docstring; ``m`` (K,) exponents): the monitor's measure, ~1 us for 64 obstacles."""
+    K, n = C.shape
+    for k in range(K):
+        m2 = 2.0 * m[k]
+        h = 0.0
+        for j in range(n):
+            s = 0.0
+            for i in range(n):
+                s += (p[i] - C[k, i]) * R[k, i, j]
+            h += _powers(s / A[k, j], m2)[0]
+        out[k] = h ** (1.0 / m2)

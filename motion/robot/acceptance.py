@@ -43,15 +43,34 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motion.avoidance import Obstacle
+from motion.avoidance import Obstacle, ObstacleArrays
 from motion.errors import RobotError
+from motion.generator import Generator, GeneratorError
 from motion.robot.chain import joint_frames
 from motion.robot.clearance import PackedShapes, pack_shapes, pair_witness
 from motion.robot.model import Robot
 from motion.validation import integer, number
 
+RESYNC = 0.01  # m: the generator restarts from the tool when the guard holds it this far off
 ROUND_OFF = 1e-9  # m: a bound must exceed this to count as outside (the bound is exact up to round-off)
 EVALUATE = 0.05  # m: below this bound the tool's clearance is evaluated exactly (else carried)
+
+
+def resync_to_tool(
+    gen: Generator, tool: NDArray[np.float64], velocity: NDArray[np.float64], distance: float = RESYNC
+) -> bool:
+    """Restart the generator from the tool (position m, velocity m/s, base frame) when the guard
+    holds the tool more than ``distance`` (m) off the generated point, so the generator does not run
+    ahead of an arm it cannot move; False when nearer, or when the generator refuses the tool's state
+    (nearer an obstacle than its barrier admits: it keeps its own, certified state)."""
+    gap = tool - gen.position
+    if float(gap @ gap) <= distance * distance:
+        return False
+    try:
+        gen.set_state(tool, velocity)
+    except GeneratorError:
+        return False
+    return True
 
 
 def tool_speed_bound(robot: Robot) -> NDArray[np.float64]:
@@ -227,10 +246,17 @@ class ToolGuard:
         self.halved = 0  # cycles applied at a fraction
         self.set_obstacles(obstacles)
 
-    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """The obstacle set changed (the generator's ``obstacles``): the bounds are re-evaluated."""
+    def set_obstacles(self, obstacles: Sequence[Obstacle], stacked: ObstacleArrays | None = None) -> None:
+        """The obstacle set changed (the generator's ``obstacles``): the bounds are re-evaluated.
+        ``stacked``: the same obstacles already stacked in 3-D (``ObstacleArrays.stack(obstacles,
+        3)``), taken as they are (vectorised: ~10 us for 64, against ~0.2 ms packing them one by one)."""
         self._source = list(obstacles)
-        self._ids, packed, self._reach = tool_shapes(obstacles)
+        if stacked is not None and len(stacked.exponent) == len(self._source):
+            self._ids = [o.id for o in self._source]
+            self._reach = np.sqrt(np.sum(stacked.semi_axes**2, axis=1))
+            packed = PackedShapes(stacked.center, stacked.rotation, stacked.semi_axes, stacked.exponent)
+        else:
+            self._ids, packed, self._reach = tool_shapes(obstacles)
         self._shapes = (packed.centers, packed.rotations, packed.semi_axes, packed.exponents, self._reach)
         self._clear = np.full(len(self._ids), -np.inf)
         self._q = None

@@ -46,9 +46,8 @@ import time as _time
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.errors import GeneratorError
 from motion.generator import GeneratorOptions
-from motion.robot.acceptance import ToolGuard
+from motion.robot.acceptance import ToolGuard, resync_to_tool
 from motion.robot.clik import Clik, ClikOptions
 from motion.robot.model import Robot, RobotError, load_robot
 from motion.robot.whole_arm import ArmOptions, WholeArm
@@ -62,8 +61,6 @@ from motion.scenes.summary import TIMED_STEPS
 LOST_TRACKING = 0.05
 # Start given in the scene vs forward kinematics of start_joints_deg: allowed mismatch (m).
 START_TOLERANCE = 1e-3
-# Tool mode: the generator restarts from the tool when the guard holds it this far off (m).
-RESYNC = 0.01
 
 
 def _spec(scene: Scene) -> RobotSpec:
@@ -194,7 +191,7 @@ def simulate_robot(
             rec.reason = f"t={(rec.done + 1) * scene.dt:.3f} s: joint values became non-finite"
             break
         p_prev, p_act = p_act, (q if clik is None else robot.tool_position(q))
-        if scale < 1.0 and _resync(gen, p_act, (p_act - p_prev) / scene.dt, RESYNC):
+        if scale < 1.0 and resync_to_tool(gen, p_act, (p_act - p_prev) / scene.dt):
             resyncs += 1
             p_next = gen.position
         track = rec.record(p_act, p_next, gen.velocity, q, qdot)
@@ -208,19 +205,6 @@ def simulate_robot(
         extra = {"avoid": "tool", "tool_refused": guard.refused, "tool_halved": guard.halved,
                  "tool_resyncs": resyncs}  # fmt: skip
     return finish(scene, robot, method, gen, q, rec, steps, extra)
-
-
-def _resync(gen, tool: NDArray[np.float64], velocity: NDArray[np.float64], distance: float) -> bool:
-    """Restart the generator from the tool (position m, velocity m/s) when the guard holds it more
-    than ``distance`` (m) off the generated point; False when nearer or the generator refuses."""
-    gap = tool - gen.position
-    if float(gap @ gap) <= distance * distance:
-        return False
-    try:
-        gen.set_state(tool, velocity)
-    except GeneratorError:
-        return False  # the tool is nearer an obstacle than the generator admits: keep its own state
-    return True
 
 
 def _simulate_whole_arm(

@@ -7,7 +7,12 @@ displacement over the cycle as the velocity, so the commanded tool follows the i
 accepted (segment-certified) states and never a velocity the integrator did not take. (The node
 used to feed the generator's velocity state at the end of the cycle; near a barrier that state can
 be large while the accepted step is tiny, and CLIK then drove the arm at its joint-speed limits
-through the obstacle the generator's point stayed out of.) The links are not avoided.
+through the obstacle the generator's point stayed out of.) The joint motion that results is then
+certified for the arm's actual tool point by :class:`motion.robot.acceptance.ToolGuard` (halved or
+refused when the straight joint segment could bring the tool into an obstacle: the arm lags the
+generator near a joint limit, and CLIK is only a first-order tracker); when the guard holds the
+tool more than ``RESYNC`` off the generated point, the generator restarts from the tool, as in
+``ppc simulate``. The links are not avoided.
 
 Whole arm (``avoid="arm"``, the default). A :class:`motion.robot.whole_arm.WholeArm` on the node's
 own generator (same barriers, same events) runs the generator, the CLIK and the link barriers; its
@@ -18,7 +23,9 @@ and restarted at the measured joints whenever the motion (re)starts (:meth:`ArmC
 ``WholeArm.set_joints``: ~50 us instead of ~0.9 ms on the loop thread): a link already inside an
 obstacle then refuses the start. While the node's intake holds the lock (an
 obstacle set being applied), the command is held where it is (:meth:`ArmCommand.defer`): the last
-accepted configuration is safe, an extrapolated one is not certified. After a missed deadline at
+accepted configuration is safe, an extrapolated one is not certified (in both modes; the tool
+guard is the intake's to change meanwhile: :meth:`ArmCommand.set_obstacles` runs under the node's
+lock). After a missed deadline at
 most ``CATCH_UP`` cycles are stepped (the motion then lags real time a little: slower, as safe).
 """
 
@@ -27,9 +34,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.avoidance import Obstacle
+from motion.avoidance import Obstacle, ObstacleArrays
 from motion.generator import Generator, GeneratorError
 from motion.robot import ArmOptions, Robot, RobotError, WholeArm
+from motion.robot.acceptance import ToolGuard, resync_to_tool
 from motion.robot.clik import Clik
 from motion.superellipsoid import Superellipsoid
 
@@ -64,6 +72,8 @@ class ArmCommand:
         self.whole: WholeArm | None = None  # the whole-arm controller of the current motion
         self._controller: WholeArm | None = None  # the same, kept between motions (on the node's generator)
         self.least_cycle = np.inf  # m, least certified link clearance of any whole-arm cycle so far
+        self.guard = ToolGuard(robot, dt=dt)  # the tool point's certificate (tool mode)
+        self.resyncs = 0  # tool mode: generator restarts from a tool the guard held back
 
     def warm(self) -> None:
         """Compile/load the whole-arm kernels now (~0.1 s), not in the first real-time cycles: a
@@ -130,9 +140,17 @@ class ArmCommand:
             gen.run(steps, record=False)
         p_next = gen.position
         v = (p_next - p_prev) / span
-        self.qdot = self.clik.velocity(self.q, p_prev, v)
-        self.q = self.q + self.qdot * span
-        return v, float(np.linalg.norm(self.robot.tool_position(self.q) - p_next))
+        qdot = self.clik.velocity(self.q, p_prev, v)
+        self.guard.sync(gen.obstacles)
+        q_before = self.q
+        self.q, scale = self.guard.admit(q_before, qdot, span)
+        self.qdot = qdot * scale
+        tool = self.robot.tool_position(self.q)
+        moved = tool - self.robot.tool_position(q_before) if scale < 1.0 else None
+        if moved is not None and resync_to_tool(gen, tool, moved / span):
+            self.resyncs += 1
+            p_next = gen.position
+        return v, float(np.linalg.norm(tool - p_next))
 
     def _follow_whole(self, gen: Generator, steps: int) -> tuple[NDArray[np.float64], float]:
         whole = self.whole
@@ -146,13 +164,16 @@ class ArmCommand:
         v = (cycle.position - before) / (self.dt * n)
         return v, float(np.linalg.norm(cycle.position - gen.position))
 
-    def defer(self, steps: int) -> None:
-        """A cycle without the generator (the intake holds the lock): the tool alone continues the
-        last joint velocity (the generator catches up next cycle); the whole arm holds still."""
-        if self.whole is not None:
-            self.qdot = np.zeros(self.robot.nq)
-        else:
-            self.q = self.q + self.qdot * (self.dt * steps)
+    def defer(self) -> None:
+        """A cycle without the generator (the intake holds the lock): the command holds still (the
+        generator catches up next cycle, its certified states followed from where the arm is)."""
+        self.qdot = np.zeros(self.robot.nq)
+
+    def set_obstacles(self, obstacles: list[Obstacle], stacked: ObstacleArrays | None) -> None:
+        """The generator's obstacles changed (the intake, under the node's lock): the tool guard
+        takes them from their stacked arrays (``stacked``: ``obstacles`` in 3-D, None if empty),
+        off the loop's thread."""
+        self.guard.set_obstacles(obstacles, stacked)
 
     def still(self, follow_measured: bool) -> None:
         """No motion: zero velocity; with ``follow_measured``, the command is the measured joints."""

@@ -10,8 +10,10 @@ with ``external`` the robot's joint state on ``<prefix>/joint_state``. Outputs: 
 Threads: Zenoh's callbacks fill the :class:`~pipeline.nodes.intake.Intake`; its thread decodes the
 newest obstacle set and applies it under ``lock``, each long step started right after a cycle
 (:meth:`Deadlines.wait_quiet`); the control loop (the caller's thread) takes the lock without
-waiting: when the intake holds it, the cycle still sends its command, continuing the last joint
-velocity, and the generator catches up on the next cycle (real time is kept). (Applying on the
+waiting: when the intake holds it, the cycle still sends its command, held where it is (the last
+certified configuration), and the generator catches up on the next cycle (real time is kept).
+Measuring the arm and publishing the state run on the reporter's thread
+(:mod:`pipeline.nodes.reporter`), in the loop's idle time, so a control cycle is only the motion. (Applying on the
 loop's own thread between cycles was measured worse: a changed 64-obstacle set costs 0.9-2 ms
 there, more than one period's slack, 7-8 % missed deadlines against 0.8-1.9 %.) The
 loop runs at SCHED_FIFO priority 10 where allowed, the intake and Zenoh's callbacks at 5 (a thread
@@ -64,6 +66,7 @@ from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
 from pipeline.nodes.motion_report import Report
 from pipeline.nodes.obstacle_sets import apply_by_id, containing
 from pipeline.nodes.recorder import Recorder
+from pipeline.nodes.reporter import Reporter
 from pipeline.protocol import JointCommand, ObstacleSet, Target
 from pipeline.recording import Recording
 
@@ -116,6 +119,9 @@ class MotionNode:
         self.claim = DriverClaim(bus)
         self.deadlines = Deadlines(self.dt, config.busy_wait)
         self.report = Report(self)
+        self.reporter = Reporter(self, config.state_rate)
+        if config.realtime:
+            self.reporter.realtime_priority = max(1, config.realtime_priority // 2)
         self.realtime = False
         self.status, self.detail = "waiting", ""
         self.phase = "idle"
@@ -217,6 +223,7 @@ class MotionNode:
             as_sent = len(applied) == len(obstacles) and all(x is y for x, y in zip(applied, obstacles))
             self.arr = stacked if as_sent else ObstacleArrays.stack(applied, 3) if applied else None
             self.monitor.set_obstacles(applied, self.arr)
+            self.arm.set_obstacles(applied, self.arr)
             self.report.record_set(msg, latency, len(self.ids))
             if len(self.gen.events) > 2 * KEEP_EVENTS:  # the node reports its own events: bounded memory
                 del self.gen.events[:-KEEP_EVENTS]
@@ -371,6 +378,7 @@ class MotionNode:
         gc.collect()
         gc.freeze()
         self.intake.start()
+        self.reporter.start()
         self.bus.declare_alive()  # ready: subscribers, queryables and the claim are up
 
     def run(self, stop: threading.Event) -> dict[str, Any]:
@@ -384,14 +392,13 @@ class MotionNode:
         finally:
             if self.realtime:
                 set_realtime(0)
+            self.reporter.close()
             self.intake.close()
 
     def _loop(self, stop: threading.Event) -> dict[str, Any]:  # the 1 kHz loop: one readable piece
         c, dl, rep = self.config, self.deadlines, self.report
-        state_every = max(1, round(c.rate / c.state_rate))
         record_every = max(1, round(c.rate / c.record_rate)) if self.rec.enabled else 0
-        measure_every = max(1, round(c.rate / 100.0))
-        steps, behind, cycle, state_due = 1, 0, 0, 0
+        steps, behind, cycle = 1, 0, 0
         end = None if c.duration is None else time.monotonic() + c.duration
         reached_since: float | None = None
         dl.next = time.perf_counter()
@@ -406,23 +413,17 @@ class MotionNode:
                     self._update_mode(now)
                     self._drive(steps + behind)
                     behind = 0
-                    if cycle >= state_due:  # due cycles skipped while deferred are made up here
-                        rep.publish()
-                        state_due = cycle + state_every
-                    elif cycle == state_due - 1:  # the links for the next state, not in its own cycle
-                        rep.measure_links()
-                    elif cycle % measure_every == 0:
-                        rep.measure()
+                    # (measuring and the state: the reporter's thread, see pipeline.nodes.reporter)
                     if record_every and cycle % record_every == record_every // 2:
                         rep.record()
                 except Exception as exc:  # a bug must not end the commands: hold still and say so
                     self._fault(exc)
                 finally:
                     self.lock.release()
-            else:  # the intake is applying a set: keep the last joint velocity, catch up next cycle
+            else:  # the intake is applying a set: the command holds, the generator catches up next cycle
                 behind += steps
                 self.counts["deferred"] += 1
-                self.arm.defer(steps)
+                self.arm.defer()
             self._command()
             cycle += 1
             if end is not None and now >= end:
@@ -432,6 +433,7 @@ class MotionNode:
                 if reached_since is not None and now - reached_since > 0.2:
                     break
             steps = dl.done()
+        self.reporter.close()  # (the last state below is the final one)
         if self.claim.lost.is_set():
             self.report.set_status("error", f"another motion node drives this prefix ({self.claim.rival})")
         with self.lock:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 import pipeline.recording as rec_paths
-from motion.avoidance import geometry
+from motion.kernels import levels_at
 from pipeline.nodes.arm_links import LinkClearance
 from pipeline.protocol import ObstacleSet, State
 
@@ -35,7 +35,9 @@ class Report:
         self.started = time.monotonic()
         self.state_bytes: bytes | None = None
         self.levels = np.zeros(0)
-        self.min_level: dict[str, float] = {}
+        self.min_level: dict[str, float] = {}  # least tool level per obstacle id (see _fold)
+        self._ids: tuple[str, ...] = ()  # the ids ``_least`` is aligned with
+        self._least = np.zeros(0)
         self.penetrated = False
         self.link: LinkClearance | None = None  # the last link measurement
         self.least_link: LinkClearance | None = None  # the least link clearance measured so far
@@ -65,16 +67,31 @@ class Report:
             rec.event("scalar", t, msg.frame, (rec_paths.LATENCY, latency))
 
     def measure(self) -> None:
-        """Tool position of the (measured) arm and its levels; tracks the minimum per id."""
+        """Tool position of the (measured) arm and its levels; tracks the minimum per id (in an
+        array aligned with the applied ids, folded into ``min_level`` when they change: ~10 us)."""
         n = self.node
         q = n.arm.q if n.arm.measured is None else n.arm.measured
         n.ee = n.robot.tool_position(q)
-        self.levels = np.zeros(0) if n.arr is None else 1.0 / geometry(n.arr, n.ee).f
-        for oid, lv in zip(n.ids, self.levels):
+        arr, ids = n.arr, n.ids
+        if ids is not self._ids and ids != self._ids:
+            self._fold()
+            self._ids = ids
+            self._least = np.full(len(ids), math.inf)
+        if arr is None or len(arr.exponent) != len(ids):
+            self.levels = np.zeros(0)
+            return
+        self.levels = np.empty(len(ids))
+        levels_at(n.ee, arr.center, arr.semi_axes, arr.rotation, arr.exponent, self.levels)
+        np.minimum(self._least, self.levels, out=self._least)
+        if self.levels.min() < 1.0:
+            self.penetrated = True
+
+    def _fold(self) -> None:
+        """The minimum levels of the ids being tracked into ``min_level`` (bounded)."""
+        for oid, lv in zip(self._ids, self._least.tolist()):
             if lv < self.min_level.get(oid, math.inf):
-                self.min_level[oid] = float(lv)
-            if lv < 1.0:
-                self.penetrated = True
+                self.min_level[oid] = lv
+        self._least = np.full(len(self._ids), math.inf)
         if len(self.min_level) > MAX_TRACKED:
             keep = sorted(self.min_level.items(), key=lambda kv: kv[1])[: MAX_TRACKED // 2]
             self.min_level = dict(keep)
@@ -129,9 +146,12 @@ class Report:
             perception_warnings=n.warnings,
         )
 
-    def publish(self) -> None:
-        self.measure()  # the state says where the arm is now, not at the last measurement
-        if self.link is None:  # (else measured the cycle before: ~80 us, kept out of this one)
+    def publish(self, measured: bool = False) -> None:
+        """Build and send the state; ``measured``: the tool and links were measured in the cycles
+        just before (the loop spreads a state over three cycles), else measured here."""
+        if not measured:
+            self.measure()  # the state says where the arm is now, not at the last measurement
+        if self.link is None:
             self.measure_links()
         self._state_seq += 1
         self.state_bytes = self.state().to_bytes()
@@ -149,6 +169,7 @@ class Report:
 
     def summary(self) -> dict[str, Any]:
         n, intake = self.node, self.node.intake
+        self._fold()
         with intake.lock:
             rejected = dict(intake.rejected)
             counts = dict(intake.counts)
@@ -185,6 +206,9 @@ class Report:
             if self.least_link is None
             else {"link": self.least_link.link, "obstacle": self.least_link.obstacle},
             "min_link_clearance_cycles": n.arm.least_cycle if math.isfinite(n.arm.least_cycle) else None,
+            "tool_refused": n.arm.guard.refused,  # tool mode: cycles the tool guard refused / halved
+            "tool_halved": n.arm.guard.halved,
+            "tool_resyncs": n.arm.resyncs,
             "perception_warnings": list(n.warnings),
             "duration": time.monotonic() - self.started,
             "realtime": n.realtime,

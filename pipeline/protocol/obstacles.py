@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from motion.avoidance import Obstacle
 from motion.superellipsoid import ShapeError, Superellipsoid
@@ -126,6 +127,55 @@ def _near(new: dict[str, Any], old: dict[str, Any], tol: float) -> bool:
     return all(lo <= x <= hi for x in new["semi_axes"]) and all(abs(x) <= CENTER_LIMIT for x in new["center"])
 
 
+def _rows(values: list[Any], width: int) -> NDArray[np.float64] | None:
+    """``values`` (lists of plain JSON numbers) as a (len, width) float array, or None when any is
+    not such a list (strings, None, nesting, a wrong length, an integer beyond double range)."""
+    try:
+        a = np.array(values)
+    except (ValueError, OverflowError):
+        return None
+    if a.dtype.kind not in "if" or a.shape != (len(values), width):
+        return None
+    return a.astype(float, copy=False)
+
+
+def _near_all(raw: list[Any], hits: list[Any], tol: float) -> NDArray[np.bool_] | None:
+    """Vectorised :func:`_near` of every wire obstacle against its cached one (``hits``, None
+    where there is none): a boolean per obstacle, False where there is no cached twin with the
+    same keys and the same id / m / gain / eta; None when a candidate's vectors are not plain
+    numbers of the right length (the caller then decides one by one). For every obstacle it
+    accepts, the same decision as ``_near``: every centre, semi-axis and (scaled) quaternion
+    component within ``tol`` of the cached one, and the new values in range."""
+    same = np.zeros(len(raw), dtype=bool)
+    idx, olds = [], []
+    for i, (o, h) in enumerate(zip(raw, hits)):
+        if type(o) is dict and h is not None and o.keys() == h[0].keys():
+            w = h[0]
+            if o.get("id") == w.get("id") and o.get("m") == w.get("m") and o.get("gain") == w.get("gain") and o.get("eta") == w.get("eta"):  # fmt: skip
+                idx.append(i)
+                olds.append(w)
+    if not idx:
+        return same
+    new = [raw[i] for i in idx]
+    new_c, old_c = _rows([o["center"] for o in new], 3), _rows([w["center"] for w in olds], 3)
+    new_a, old_a = _rows([o["semi_axes"] for o in new], 3), _rows([w["semi_axes"] for w in olds], 3)
+    if new_c is None or old_c is None or new_a is None or old_a is None:
+        return None
+    ok = np.all(np.abs(new_c - old_c) < tol, axis=1) & np.all(np.abs(new_a - old_a) < tol, axis=1)
+    rotated = [j for j, (o, w) in enumerate(zip(new, olds)) if o.get("rotation") is not None or w.get("rotation") is not None]  # fmt: skip
+    if rotated:
+        new_q = _rows([new[j].get("rotation") for j in rotated], 4)
+        old_q = _rows([olds[j].get("rotation") for j in rotated], 4)
+        if new_q is None or old_q is None:
+            return None
+        scale = np.max(old_a[rotated], axis=1, keepdims=True)
+        ok[rotated] &= np.all(np.abs(new_q - old_q) * scale < tol, axis=1)
+    lo, hi = SEMI_AXIS_RANGE
+    ok &= np.all((new_a >= lo) & (new_a <= hi), axis=1) & np.all(np.abs(new_c) <= CENTER_LIMIT, axis=1)
+    same[idx] = ok
+    return same
+
+
 # -- perception's warnings about a frame (optional ``warnings`` of a set; also the perception state's)
 MAX_WARNINGS = 32
 MAX_WARNING_CHARS = 1000
@@ -214,14 +264,21 @@ class ObstacleSet:
                 reason="length",
             )
         built, wire = [], []
+        hits: list[tuple[Any, Obstacle] | None] = [None] * len(raw)
+        if cache:
+            hits = [cache.get(o["id"]) if type(o) is dict and type(o.get("id")) is str else None for o in raw]
+        batch = None
+        text = payload if isinstance(payload, bytes) else payload.encode()
+        # the batch test sees numbers only: ``true`` would pass for 1 (hence the text search)
+        if cache and tolerance > 0 and raw and b"true" not in text and b"false" not in text:
+            batch = _near_all(raw, hits, tolerance)
         for i, o in enumerate(raw):
-            oid = o.get("id") if isinstance(o, dict) else None
-            hit = None if cache is None or type(oid) is not str else cache.get(oid)
+            hit = hits[i]
             try:
                 same = (
                     hit is not None
-                    and _plain(o)
-                    and (hit[0] == o or (tolerance > 0 and _near(o, hit[0], tolerance)))
+                    and (bool(batch[i]) if batch is not None else _plain(o))
+                    and (batch is not None or hit[0] == o or (tolerance > 0 and _near(o, hit[0], tolerance)))
                 )
             except OverflowError:  # an integer beyond double range: obstacle_from_wire names it
                 same = False

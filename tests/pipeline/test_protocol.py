@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from motion.avoidance import Obstacle
 from motion.superellipsoid import Superellipsoid
@@ -304,3 +306,56 @@ def test_decode_cache_reuses_unchanged_and_noisy_obstacles() -> None:
     with pytest.raises(ProtocolError, match="semi_axes"):
         ObstacleSet.from_bytes(json.dumps(e), cache, tolerance=0.002)
     assert cache["box"][1] is moved.obstacles[1]  # a rejected set leaves the cache as it was
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rotated=st.booleans())
+def test_decode_cache_keeps_exactly_the_obstacles_within_the_tolerance(seed: int, rotated: bool) -> None:
+    """The batch decision of the decode cache (every obstacle of a 64-obstacle set at once) against
+    the documented rule, obstacle by obstacle: kept (the same object) iff every centre, semi-axis
+    and scaled quaternion component moved by less than the tolerance; a value of the wrong type (a
+    boolean, a string, null) or out of range refuses the whole set."""
+    rng = np.random.default_rng(seed)
+    tol, n = 0.002, 64
+    wire = []
+    for i in range(n):
+        o = {"id": f"o{i}", "center": rng.uniform(-1, 1, 3).tolist(), "semi_axes": rng.uniform(0.01, 0.2, 3).tolist(),
+             "m": float(rng.choice([1.0, 2.0, 4.0])), "gain": 0.05}  # fmt: skip
+        if rotated:
+            q = rng.normal(size=4)
+            o["rotation"] = (q / np.linalg.norm(q)).tolist()
+        wire.append(o)
+    cache: dict = {}
+    first = ObstacleSet.from_bytes(json.dumps({"schema": 1, "seq": 0, "obstacles": wire}), cache, tol)
+    new = json.loads(json.dumps(wire))
+    kept, valid = [], True
+    for i, o in enumerate(new):
+        kind = rng.choice(
+            ["same", "noise", "edge", "beyond", "int", "bad"], p=[0.3, 0.3, 0.1, 0.2, 0.05, 0.05]
+        )
+        key = (["center", "semi_axes"] + (["rotation"] if rotated else []))[rng.integers(3 if rotated else 2)]
+        j = int(rng.integers(len(o[key])))
+        scale = max(wire[i]["semi_axes"]) if key == "rotation" else 1.0
+        if kind == "noise":
+            o[key][j] += rng.uniform(-0.9, 0.9) * tol / scale
+        elif kind == "edge":  # just beyond the tolerance
+            o[key][j] = wire[i][key][j] + tol / scale * 1.0001
+        elif kind == "beyond":
+            o[key][j] += rng.choice([-1, 1]) * rng.uniform(1.5, 50) * tol / scale
+        elif kind == "int":  # an integer where a float was (a semi-axis rounded to 0 is out of range)
+            o[key][j] = round(o[key][j])
+        elif kind == "bad":
+            o[key][j] = [True, "0.1", None, -1.0][rng.integers(4)]
+            valid = False
+        if kind != "bad":
+            valid = valid and min(o["semi_axes"]) >= 1e-3  # (a semi-axis pushed below its range)
+            moved = np.abs(np.asarray(o[key], dtype=float) - wire[i][key]) * scale
+            kept.append(bool(np.all(moved < tol)))
+    payload = json.dumps({"schema": 1, "seq": 1, "obstacles": new})
+    if not valid:
+        with pytest.raises(ProtocolError):
+            ObstacleSet.from_bytes(payload, dict(cache), tol)
+        return
+    out = ObstacleSet.from_bytes(payload, cache, tol)
+    for i, (a, b) in enumerate(zip(out.obstacles, first.obstacles)):
+        assert (a is b) == kept[i], (i, new[i], wire[i])
