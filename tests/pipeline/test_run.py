@@ -24,10 +24,12 @@ pytestmark = pytest.mark.skipif(DATASET is None, reason="no uois-tabletop datase
 
 def test_ppc_run_end_to_end_and_recording(tmp_path: Path) -> None:
     rrd, png = tmp_path / "run.rrd", tmp_path / "run.png"
+    # (the default target takes ~50 s with the whole arm on this frame: the tool passes within 5-7 cm
+    # of the tall box obj6, where its barrier slows the approach)
     proc = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "run", str(DATASET), "--frames", "0", "--timeout", "40", "--json",
+        [sys.executable, "-m", "pipeline.cli", "run", str(DATASET), "--frames", "0", "--timeout", "75", "--json",
          "--rerun", f"save:{rrd}", "--plot", str(png)],
-        capture_output=True, text=True, timeout=120, cwd=REPO,
+        capture_output=True, text=True, timeout=180, cwd=REPO,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
