@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -150,3 +152,41 @@ def set_realtime(priority: int) -> bool:
         return True
     except (AttributeError, PermissionError, OSError):
         return False
+
+
+# The poller: a child process at SCHED_IDLE, pinned to the loop's CPU, that only spins. It runs when
+# nothing else on that CPU does, so the CPU never idles (halts): on a virtual machine a halted vCPU
+# is woken by the host for the loop's timer, which can take a millisecond when the host is busy,
+# while a running one takes the interrupt at once (the effect of the kernel's idle=poll, for one
+# CPU, without privileges). It yields to every other task, and dies with the node (PDEATHSIG, and it
+# watches its parent).
+_POLLER = """
+import ctypes, os, signal, sys
+parent = int(sys.argv[1])
+try:
+    ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+except Exception:
+    pass
+os.sched_setaffinity(0, {int(sys.argv[2])})
+os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+while os.getppid() == parent:
+    for _ in range(1000000):
+        pass
+"""
+
+
+def keep_awake() -> subprocess.Popen[bytes] | None:
+    """Pin the calling thread (the loop) to the last CPU and start the poller there (see above);
+    None when the machine has a single CPU or the scheduler refuses."""
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    cpu = cpus[-1]
+    try:
+        os.sched_setaffinity(0, {cpu})
+        return subprocess.Popen(
+            [sys.executable, "-c", _POLLER, str(os.getpid()), str(cpu)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+    except (OSError, ValueError):
+        return None

@@ -59,7 +59,7 @@ from pipeline.bus import Bus
 from pipeline.errors import NodeError
 from pipeline.nodes.arm_command import ArmCommand
 from pipeline.nodes.arm_links import LinkMonitor, moving_links
-from pipeline.nodes.deadlines import Deadlines, set_realtime
+from pipeline.nodes.deadlines import Deadlines, keep_awake, set_realtime
 from pipeline.nodes.exclusive import DriverClaim
 from pipeline.nodes.intake import Intake
 from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
@@ -385,11 +385,15 @@ class MotionNode:
         """Run the loop until ``stop`` is set (or duration / reached); returns the summary."""
         c = self.config
         self.realtime = c.realtime and set_realtime(c.realtime_priority)
+        poller = keep_awake() if c.keep_awake else None
         if self.realtime:
             self.deadlines.busy_wait = min(self.deadlines.busy_wait, 0.00005)  # FIFO wakes on time
         try:
             return self._loop(stop)
         finally:
+            if poller is not None:
+                poller.kill()
+                poller.wait()
             if self.realtime:
                 set_realtime(0)
             self.reporter.close()
