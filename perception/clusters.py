@@ -278,14 +278,23 @@ def cover_noise(
     left = np.flatnonzero(owner < 0)
     if len(left) == 0 or opts.noise_boxes <= 0:
         return []
-    cell = np.floor(pts[left].astype(np.float64) / opts.noise_cell).astype(np.int64) + (1 << 20)
-    key = (cell[:, 0] << 42) | (cell[:, 1] << 21) | cell[:, 2]  # cubes within +-15 km of the origin
+    return cube_boxes(pix[left], pts[left], opts.noise_cell, opts.noise_boxes)
+
+
+def cube_boxes(pix: NDArray[np.intp], pts: NDArray[np.float32], cell: float, limit: int) -> list[Cluster]:
+    """Points ``pts`` (k, 3, fit frame) of the pixels ``pix`` grouped by the ``cell`` cube they fall
+    in, one box cluster per cube (its points' box: :func:`perception.fit.fit_box` contains them), at
+    most ``limit`` of them, the cubes with most points first (in cube order)."""
+    if len(pix) == 0 or limit <= 0:
+        return []
+    cell_idx = np.floor(pts.astype(np.float64) / cell).astype(np.int64) + (1 << 20)
+    key = (cell_idx[:, 0] << 42) | (cell_idx[:, 1] << 21) | cell_idx[:, 2]  # cubes within +-15 km
     _, which, counts = np.unique(key, return_inverse=True, return_counts=True)
     srt = np.argsort(which, kind="stable")  # the points cube by cube, then one pass for their boxes
-    sel, q = pix[left[srt]], np.ascontiguousarray(pts[left[srt]])
+    sel, q = pix[srt], np.ascontiguousarray(pts[srt])
     ends = np.cumsum(counts)
     lo, hi, mid = stats(q, ends - counts, ends)
-    keep = np.sort(np.argsort(-counts, kind="stable")[: opts.noise_boxes]).tolist()
+    keep = np.sort(np.argsort(-counts, kind="stable")[:limit]).tolist()
     return [
         Cluster(
             sel[ends[g] - counts[g] : ends[g]],

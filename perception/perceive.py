@@ -9,6 +9,7 @@ Stages (each timed, milliseconds in ``PerceptionResult.timings``):
              the workspace -> depth-aware connected components; bounded noise counted
     fit      superellipsoids per component (containment by construction, splitting); components
              standing on the support get their hidden bottom and back filled
+    full_res (stride > 1 only) the contract per full-resolution pixel (perception.full_res)
     (track)  stable ids across frames: :class:`Perceiver`
 
 Why the contract holds: every workspace pixel gets exactly one class; a CANDIDATE or GRAZING
@@ -39,6 +40,7 @@ from perception.clusters import Cluster, ClusterOptions, FrameState, components,
 from perception.errors import ConfigError, FrameError
 from perception.fit import FitConfig, ObjectFit, fit_box, fit_object
 from perception.frames import Intrinsics, RGBDFrame
+from perception.full_res import full_resolution
 from perception.geometry import invert
 from perception.result import (
     PerceivedObstacle,
@@ -88,7 +90,11 @@ RobotMask = Callable[[NDArray[np.float32]], NDArray[np.bool_]]
 class PerceptionConfig:
     """All perception parameters (metres unless stated); every field is range-checked."""
 
-    stride: int = 1  # process every stride-th pixel (1 = full resolution)
+    stride: int = 1  # process every stride-th pixel (1 = full resolution, or coarser: grid_pixels)
+    # stride 1, a larger frame: processed at the stride bringing it under this (400_000: 2 at 1280x720),
+    # topped up per pixel; 0: never (measured: the top-up costs most of what it saves, docs/perception.md)
+    grid_pixels: int = 0
+    full_res: bool = True  # a frame processed at stride > 1: contract verified and topped up per pixel
     min_depth: float = 0.15
     max_depth: float = 3.0
     max_pixels: int = 1_300_000  # larger frames are processed at a coarser stride (with a warning)
@@ -107,6 +113,7 @@ class PerceptionConfig:
     def __post_init__(self) -> None:
         integer("stride", self.stride, ConfigError, minimum=1)
         integer("max_pixels", self.max_pixels, ConfigError, minimum=1)
+        integer("grid_pixels", self.grid_pixels, ConfigError, minimum=0)
         integer("min_valid", self.min_valid, ConfigError, minimum=1)
         integer("track_keep", self.track_keep, ConfigError, minimum=0)
         number("min_depth", self.min_depth, ConfigError, positive=True)
@@ -134,6 +141,8 @@ def _cloud(frame: RGBDFrame, config: PerceptionConfig) -> FrameState:
         warnings.append(
             f"{where}: {w_full}x{h_full} is larger than expected; processed every {stride}th pixel"
         )
+    elif stride == 1 and 0 < config.grid_pixels < h_full * w_full:  # not a warning: topped up per pixel
+        stride = math.ceil(math.sqrt(h_full * w_full / config.grid_pixels))
     z = grid_depth(frame.depth, stride)
     valid = valid_mask(z, config.min_depth, config.max_depth)
     n_valid = int(np.count_nonzero(valid)) * stride * stride
@@ -191,11 +200,16 @@ def _support(f: FrameState, config: PerceptionConfig, prior: Plane | None) -> No
         f.T_base_camera, f.pose_source = invert(table.T_camera_table), "table"
 
 
+def _workspace(f: FrameState, config: PerceptionConfig) -> Workspace:
+    """The workspace box: the configured one, else the arm's reach (every point without a pose)."""
+    if config.workspace is not None:
+        return config.workspace
+    return Workspace.everything() if f.pose_source == "camera" else Workspace.reach()
+
+
 def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | None) -> NDArray[np.uint8]:
     """Every grid pixel's class (perception.workspace), the robot's body marked ROBOT."""
-    workspace = config.workspace
-    if workspace is None:
-        workspace = Workspace.everything() if f.pose_source == "camera" else Workspace.reach()
+    workspace = _workspace(f, config)
     fu, fv = rays(f.intr, f.stride)
     scfg = config.segment
     grazing = (2.0 * f.stride / f.intr.fx, 2.0 * f.stride / f.intr.fy, max(scfg.max_grazing_tan, 0.0))
@@ -314,17 +328,25 @@ def perceive_frame(
             noise.append(PerceivedObstacle(f"noise{j}", "object", shape, None, 0, len(c.points), {}, False))
             codes.reshape(-1)[c.pixels] = OBJECT  # covered by its box (verify_coverage tests it)
     t_fit = time.perf_counter()
-    counts = count_classes(codes)
+    full = None
+    if f.stride > 1 and config.full_res:  # the contract per full-resolution pixel (perception.full_res)
+        use_robot = robot_mask if f.pose_source != "camera" else None
+        full = full_resolution(
+            frame, _workspace(f, config), f, config, codes, clusters, objects, noise, boxed, use_robot
+        )
+    t_full = time.perf_counter()
+    counts = count_classes(codes if full is None else full.codes)
     n_noise = int(counts[NOISE])
     covered = int(counts[SUPPORT] + counts[SLAB] + counts[OBJECT])
     outside, support, robot = (int(counts[c]) for c in (OUTSIDE, SUPPORT, ROBOT))
-    span = noise_span if n_noise else 0.0
+    span = max(noise_span, 0.0 if full is None else full.noise_span) if n_noise else 0.0
     coverage = Coverage(int(counts[1:].sum()), outside, support, robot, n_noise, covered, span)
     timings = {
         "cloud": (t_cloud - t_start) * 1e3,
         "table": (t_table - t_cloud) * 1e3,
         "segment": (t_segment - t_table) * 1e3,
         "fit": (t_fit - t_segment) * 1e3,
+        **({"full_res": (t_full - t_fit) * 1e3} if full is not None else {}),  # a coarser grid only
         "total": (time.perf_counter() - t_start) * 1e3,
     }
     result = build_result(
@@ -339,6 +361,8 @@ def perceive_frame(
         *(config.table.inlier_threshold, config.support_tolerance),
     )
     result.noise, result.noise_pixels = noise, [c.pixels for c in boxed]
+    if full is not None:  # verified and reported per full-resolution pixel
+        full.apply(result)
     result.stats["noise_boxes"] = len(noise)
     result.stats["obstacles"] += len(noise)
     return result

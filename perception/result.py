@@ -54,7 +54,9 @@ def obstacle_id(object_id: int, part: int) -> str:
 
 @dataclass
 class Grid:
-    """The processing grid a result was computed on (for labels, verification and display)."""
+    """The pixel grid the contract is reported and verified on (for labels, verification and
+    display): the full-resolution image (stride 1) when a frame processed on a coarser grid was
+    topped up per pixel (perception.full_res), else the processing grid."""
 
     depth: NDArray[np.float32]  # (h, w) metres (may share the frame's depth array)
     valid: NDArray[np.bool_]
@@ -80,9 +82,11 @@ class PerceptionResult:
     stats: dict[str, Any]
     coverage: Coverage
     warnings: list[str] = field(default_factory=list)
-    grid: Grid | None = None
-    object_pixels: dict[int, NDArray[np.intp]] = field(default_factory=dict)  # id -> flat grid indices
-    object_points_fit: dict[int, NDArray[np.float32]] = field(default_factory=dict)  # fit frame
+    grid: Grid | None = None  # full resolution after the top-up; ``stride``: the processing grid's
+    object_pixels: dict[int, NDArray[np.intp]] = field(default_factory=dict)  # id -> flat indices in grid
+    object_points_fit: dict[int, NDArray[np.float32]] = field(
+        default_factory=dict
+    )  # fitted (grid), fit frame
     object_centres: dict[int, NDArray[np.float64]] = field(default_factory=dict)  # centroids, base frame
     T_base_fit: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))  # fit frame -> base
     noise: list[PerceivedObstacle] = field(default_factory=list)  # boxes around isolated noise
@@ -249,7 +253,9 @@ def containment(result: PerceptionResult, margin: float = 0.0) -> float:
 def verify_coverage(result: PerceptionResult) -> Coverage:
     """The contract's figures recomputed from the obstacles in the base frame (not from the
     fitter's bookkeeping): every point the result counts as covered (on the support or inside
-    the slab, or an object's point) is tested against the obstacles; ``covered`` is how many really are inside."""
+    the slab, or an object's point) is tested against the obstacles; ``covered`` is how many really are inside.
+    The points are those of ``result.grid``: every full-resolution pixel of a frame processed on a
+    coarser grid (perception.full_res), so the check is per depth point either way."""
     assert result.grid is not None
     g, cov = result.grid, result.coverage
     covered = 0

@@ -390,7 +390,7 @@ def evaluate(
     labels = result.point_labels()
     inst = None
     if instances is not None:
-        s = result.stride
+        s = result.grid.stride if result.grid is not None else result.stride  # the labels' grid
         inst = instances[::s, ::s][: labels.shape[0], : labels.shape[1]]
     per: list[dict[str, Any]] = []
     for entry in gt.objects:

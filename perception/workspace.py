@@ -70,6 +70,46 @@ class Workspace:
         return [*self.lo, *self.hi]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def pixel_code(
+    b0: float,
+    b1: float,
+    b2: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    box: NDArray[np.float64],
+    has_table: bool,
+    tol: float,
+    band: float,
+    rect: NDArray[np.float64],
+    slab: NDArray[np.float64],
+) -> np.uint8:
+    """The class of a valid point from its base (b) and table (t) frame coordinates (the rules of
+    :func:`classify`, also used per full-resolution pixel by :mod:`perception.full_res`)."""
+    inbox = (b0 >= box[0]) & (b0 <= box[3]) & (b1 >= box[1]) & (b1 <= box[4])
+    inbox = inbox & (b2 >= box[2]) & (b2 <= box[5])
+    dx, dy = tx - rect[0], ty - rect[1]
+    u = dx * rect[2] + dy * rect[3]
+    v = -dx * rect[3] + dy * rect[2]
+    below = tz < -tol
+    near = (tz <= tol) & (abs(u) <= rect[4]) & (abs(v) <= rect[5])
+    # support and slab points pass the slab's own test (margin: float32 depths, later checks), so
+    # that every one of them is inside the table obstacle
+    ex, ey = tx - slab[0], ty - slab[1]
+    qa = (ex * slab[3] + ey * slab[4]) * slab[5]
+    qb = (-ex * slab[4] + ey * slab[3]) * slab[6]
+    qc = (tz - slab[2]) * slab[7]
+    qa, qb, qc = qa * qa, qb * qb, qc * qc
+    in_slab = qa * qa + qb * qb + qc * qc <= 1.0 - 1e-6
+    code = np.uint8(4)  # CANDIDATE
+    if has_table & (below | near) & in_slab:
+        code = np.uint8(3) if below else (np.uint8(9) if tz > band else np.uint8(2))  # SLAB BAND SUPPORT
+    if not inbox:
+        code = np.uint8(1)  # OUTSIDE
+    return code
+
+
 @numba.njit(cache=True, nogil=True)  # long: every pixel classified in one compiled pass
 def _classify(
     z: NDArray[np.float32],
@@ -103,7 +143,6 @@ def _classify(
         for j in range(w):
             col[r, j] = M[r, 0] * fu[j]
     c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
-    lim = 1.0 - 1e-6
     for i in range(h):
         r0, r1, r2 = M[0, 1] * fv[i] + M[0, 2], M[1, 1] * fv[i] + M[1, 2], M[2, 1] * fv[i] + M[2, 2]
         r3, r4, r5 = M[3, 1] * fv[i] + M[3, 2], M[4, 1] * fv[i] + M[4, 2], M[5, 1] * fv[i] + M[5, 2]
@@ -113,31 +152,10 @@ def _classify(
             b0 = d * (c0[j] + r0) + M[0, 3]
             b1 = d * (c1[j] + r1) + M[1, 3]
             b2 = d * (c2[j] + r2) + M[2, 3]
-            inbox = (b0 >= box[0]) & (b0 <= box[3]) & (b1 >= box[1]) & (b1 <= box[4])
-            inbox = inbox & (b2 >= box[2]) & (b2 <= box[5])
             tx = d * (c3[j] + r3) + M[3, 3]
             ty = d * (c4[j] + r4) + M[4, 3]
             tz = d * (c5[j] + r5) + M[5, 3]
-            dx, dy = tx - rect[0], ty - rect[1]
-            u = dx * rect[2] + dy * rect[3]
-            v = -dx * rect[3] + dy * rect[2]
-            below = tz < -tol
-            near = (tz <= tol) & (abs(u) <= rect[4]) & (abs(v) <= rect[5])
-            # support and slab points pass the slab's own test (margin: float32 depths, later
-            # checks), so that every one of them is inside the table obstacle
-            ex, ey = tx - slab[0], ty - slab[1]
-            qa = (ex * slab[3] + ey * slab[4]) * slab[5]
-            qb = (-ex * slab[4] + ey * slab[3]) * slab[6]
-            qc = (tz - slab[2]) * slab[7]
-            qa, qb, qc = qa * qa, qb * qb, qc * qc
-            in_slab = qa * qa + qb * qb + qc * qc <= lim
-            code = np.uint8(4)  # CANDIDATE
-            if has_table & (below | near) & in_slab:
-                code = (
-                    np.uint8(3) if below else (np.uint8(9) if tz > band else np.uint8(2))
-                )  # SLAB BAND SUPPORT
-            if not inbox:
-                code = np.uint8(1)  # OUTSIDE
+            code = pixel_code(b0, b1, b2, tx, ty, tz, box, has_table, tol, band, rect, slab)
             if not vi[j]:
                 code = np.uint8(0)  # INVALID
             oi[j] = code
@@ -176,16 +194,7 @@ def classify(
     """Class (h, w) uint8 of every grid pixel (see the module docstring). ``table``: a
     :class:`perception.table.Table` (None: no support, every workspace point is a candidate);
     ``grazing``: (foot_u, foot_v, max_tan) of the edge-on test (:func:`perception.segment.object_mask`)."""
-    box = np.array([*workspace.lo, *workspace.hi], dtype=np.float64)
-    T_tc = np.eye(4)
-    rect = np.zeros(6)
-    slab = np.ones(8)
-    if table is not None:
-        T_tc = np.linalg.inv(table.T_camera_table)
-        cx, cy, yaw, hx, hy = table.rect
-        rect = np.array([cx, cy, np.cos(yaw), np.sin(yaw), hx + margin, hy + margin])
-        s = table.slab
-        slab = np.array([*s.center, s.rotation[0, 0], s.rotation[1, 0], *(1.0 / s.semi_axes)])
+    box, T_tc, rect, slab = table_terms(workspace, table, margin)
     return _classify(
         z,
         valid,
@@ -194,7 +203,7 @@ def classify(
         np.ascontiguousarray(T_base_camera, dtype=np.float64),
         box,
         table is not None,
-        np.ascontiguousarray(T_tc),
+        T_tc,
         float(tolerance),
         BAND_LOW,
         rect,
@@ -205,9 +214,29 @@ def classify(
     )
 
 
+def table_terms(
+    workspace: Workspace, table: Any | None, margin: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The classification's terms: the workspace box (6,), camera -> table frame (4, 4), the
+    support rectangle grown by ``margin`` (6,) and the slab (8,) (see :func:`_classify`)."""
+    box = np.array([*workspace.lo, *workspace.hi], dtype=np.float64)
+    T_tc = np.eye(4)
+    rect = np.zeros(6)
+    slab = np.ones(8)
+    if table is not None:
+        T_tc = np.ascontiguousarray(np.linalg.inv(table.T_camera_table))
+        cx, cy, yaw, hx, hy = table.rect
+        rect = np.array([cx, cy, np.cos(yaw), np.sin(yaw), hx + margin, hy + margin])
+        s = table.slab
+        slab = np.array([*s.center, s.rotation[0, 0], s.rotation[1, 0], *(1.0 / s.semi_axes)])
+    return box, T_tc, rect, slab
+
+
 @dataclass(frozen=True)
 class Coverage:
-    """Per-frame figures of the contract, in processing-grid points (every stride-th pixel)."""
+    """Per-frame figures of the contract, in depth points: every full-resolution pixel (a frame
+    processed on a coarser grid is topped up per pixel, :mod:`perception.full_res`), or every
+    stride-th one with ``PerceptionConfig(full_res=False)``."""
 
     valid: int
     outside: int

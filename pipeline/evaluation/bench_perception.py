@@ -4,7 +4,7 @@ against the synthetic ground truth, and the segmentation stage against Open3D DB
 above-table points.
 
     python -m pipeline.evaluation.bench_perception [--repeat 7] [--seconds S] [--dataset DIR] [--frames N] [--stride 1]
-                               [--dbscan-runs 1] [--no-dbscan]
+                               [--grid-pixels N] [--dbscan-runs 1] [--no-dbscan]
     ppc bench perception [--seconds S] [--dataset DIR]
 
 The machine is shared: every figure is a median (and a minimum) over passes, printed with the load
@@ -31,7 +31,7 @@ from ppc_data import data_path
 SYNTHETIC = data_path("datasets", "synthetic-paper")
 REAL = data_path("datasets", "uois-tabletop")
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"  # ../shared/data beside the repo
-STAGES = ("cloud", "table", "segment", "fit", "track", "total")
+STAGES = ("cloud", "table", "segment", "fit", "full_res", "track", "total")  # full_res: stride > 1
 GOAL_FRAME_MS = 33.0  # >= 30 frames per second, cloud to fitted obstacles (1280x720)
 GOAL_VGA_MS = 25.0  # at 640x480 and below
 GOAL_OBJECT_MS = 5.0
@@ -54,7 +54,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure only this dataset (default: the synthetic paper scene and the real frames)",
     )
     p.add_argument("--frames", type=int, default=None, help="frames per dataset at most")
-    p.add_argument("--stride", type=int, default=1, help="processing stride (default 1: every pixel)")
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=1,
+        help="processing stride (default 1: every pixel, or PerceptionConfig.grid_pixels' coarser grid)",
+    )
+    p.add_argument(
+        "--grid-pixels",
+        type=int,
+        default=None,
+        help="PerceptionConfig.grid_pixels (0: every frame at --stride; default: the config's)",
+    )
     p.add_argument("--synthetic", type=Path, default=SYNTHETIC, help="synthetic dataset with ground truth")
     p.add_argument("--real", type=Path, default=REAL, help="real dataset")
     p.add_argument(
@@ -149,8 +160,10 @@ def run(name: str, root: Path, args: argparse.Namespace, config: Any) -> Run:
 
 def report(r: Run, stride: int) -> None:
     h, w = r.frames[0].depth.shape
+    used = sorted({res.stride for _, res, _ in r.results})  # grid_pixels may coarsen a large frame
     print(
-        f"\n== {r.name}: {r.root}, {len(r.frames)} frames {w}x{h}, stride {stride}, {r.passes} passes, {r.load}"
+        f"\n== {r.name}: {r.root}, {len(r.frames)} frames {w}x{h}, stride {stride} (used {used}), "
+        f"{r.passes} passes, {r.load}"
     )
     print("   stage       median ms    min ms")
     for s in STAGES:
@@ -184,6 +197,7 @@ def report(r: Run, stride: int) -> None:
         + ", ".join(f"{c.coverage:.2%}" for c in covs)
         + f"; workspace points {[c.workspace for c in covs]}, support {[c.support for c in covs]}, "
         f"noise {[c.noise for c in covs]}; support trusted {[res.table is not None for _, res, _ in r.results]}"
+        + ("; every full-resolution point" if used != [1] else "")
     )
     print(
         "   noise boxes per frame (isolated pixels outside every other obstacle) "
@@ -288,6 +302,8 @@ def main(argv: list[str] | argparse.Namespace | None = None) -> int:
     args = options(argv)
     warm_up()
     config = replace(PerceptionConfig(), stride=max(1, int(args.stride)))
+    if args.grid_pixels is not None:
+        config = replace(config, grid_pixels=max(0, int(args.grid_pixels)))
     tmp = None
     if args.dataset is not None:
         targets = [("dataset", Path(args.dataset))]

@@ -19,11 +19,12 @@ from perception.perceive import (
     Perceiver,
     PerceptionConfig,
     PerceptionResult,
+    containment,
     perceive_frame,
     verify_coverage,
 )
 from perception.scene_kinds import WALL_ID, crowded_scene, make, pca_ellipsoid_volume, score
-from perception.workspace import NOISE, OUTSIDE, Workspace
+from perception.workspace import NOISE, OUTSIDE, ROBOT, SLAB, SUPPORT, Workspace
 
 REPO = Path(__file__).resolve().parents[2]
 SHARED = REPO.parent / "shared" / "data"
@@ -220,3 +221,42 @@ def test_cli_strict_makes_a_warning_exit_1(tmp_path: Path) -> None:
     assert _ppc(str(data)).returncode == 0
     strict = _ppc(str(data), "--strict")
     assert strict.returncode == 1 and "warning" in strict.stderr
+
+
+@pytest.mark.parametrize("pose", [True, False])
+def test_a_coarser_grid_keeps_the_contract_per_full_resolution_point(pose: bool) -> None:
+    """1280x720 processed at stride 2 (grid_pixels), then topped up per pixel (perception.full_res):
+    every full-resolution workspace point is inside an obstacle, verified from the obstacles, and
+    each object's full-resolution points are >= 99.5 % inside; no neighbours merged."""
+    r = make("crowded_hd", pose=pose)
+    res = perceive_frame(r.frame, PerceptionConfig(grid_pixels=400_000))
+    assert res.stride == 2 and res.grid is not None and res.grid.stride == 1
+    assert res.grid.codes.shape == r.frame.depth.shape  # the contract's figures per full-res pixel
+    cov = verify_coverage(res)
+    assert cov.coverage == 1.0 and cov.covered == res.coverage.covered
+    assert cov.workspace == int(((res.grid.codes != OUTSIDE) & res.grid.valid).sum())
+    assert res.timings["full_res"] > 0
+    sc = score(res, r, crowded_scene()[1])
+    assert sc["min_inside"] >= 0.995, sc["objects"]
+    assert not sc["merged"] and sc["object_volume"] <= sc["pca_volume"]
+    assert containment(res) == 1.0  # grown parts still hold every fitted (grid) point
+
+
+def test_a_coarser_grid_removes_the_robot_at_every_pixel() -> None:
+    """The self-filter applies to the full-resolution candidates too: no point it marks is left
+    to the obstacles, and the rest is covered."""
+    r = make("crowded_hd")
+
+    def robot(p: np.ndarray) -> np.ndarray:  # "the robot": everything above 10 cm
+        return np.asarray(p[:, 2] > 0.1)
+
+    res = perceive_frame(r.frame, PerceptionConfig(grid_pixels=400_000), robot_mask=robot)
+    g = res.grid
+    assert g is not None and g.stride == 1
+    flat = np.flatnonzero(g.valid & (g.codes != OUTSIDE))
+    pts = flat_points(g.depth, flat, g.intrinsics, 1, res.T_base_camera)
+    codes = g.codes.reshape(-1)[flat]
+    on = np.asarray(robot(pts))
+    on_support = np.isin(codes, (SUPPORT, SLAB))  # classified before the filter, as on the grid
+    assert np.all((codes[on] == ROBOT) | on_support[on])
+    assert verify_coverage(res).coverage == 1.0 and res.coverage.robot > 1000
