@@ -89,9 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-realtime", action="store_true", help="do not try SCHED_FIFO for the control loop"
     )
     parser.add_argument(
-        "--keep-awake", action="store_true",
-        help="keep the control loop's CPU from idling (an idle-priority poller pinned to it): on a "
-        "virtual machine a halted CPU can wake a millisecond late",
+        "--no-keep-awake", action="store_true",
+        help="let the CPUs idle between control cycles (by default an idle-priority poller per CPU "
+        "keeps them running: a halted virtual CPU wakes late and cache-cold)",
     )  # fmt: skip
     parser.add_argument(
         "--no-recover", action="store_true", help="do not ask for the latest obstacle set at start"
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
             epoch=args.epoch,
             recover=not args.no_recover,
             realtime=not args.no_realtime,
-            keep_awake=args.keep_awake,
+            keep_awake=not args.no_keep_awake,
         )
         bus = bus_from_args(args, "motion", alive=False)
     except (NodeError, BusError, ProtocolError, ValueError) as exc:

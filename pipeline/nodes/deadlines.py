@@ -154,12 +154,14 @@ def set_realtime(priority: int) -> bool:
         return False
 
 
-# The poller: a child process at SCHED_IDLE, pinned to the loop's CPU, that only spins. It runs when
-# nothing else on that CPU does, so the CPU never idles (halts): on a virtual machine a halted vCPU
-# is woken by the host for the loop's timer, which can take a millisecond when the host is busy,
-# while a running one takes the interrupt at once (the effect of the kernel's idle=poll, for one
-# CPU, without privileges). It yields to every other task, and dies with the node (PDEATHSIG, and it
-# watches its parent).
+# The pollers: one child process per CPU at SCHED_IDLE that only spins. A poller runs when nothing
+# else on its CPU does, so the CPU never idles (halts). On a virtual machine a halted vCPU has to be
+# woken and rescheduled by the host, and the loop and the threads that hold the GIL for it then run
+# late and cache-cold: measured on this project's 2-core VM, the soak's missed deadlines on a quiet
+# machine went from 1.0 % (tool) and 2.4 % (whole arm) to 0.2 % and 0.7 % with the pollers, the
+# figures the same machine gives under load. This is the kernel's idle=poll without privileges. A
+# poller yields to every other task (perception, other programs) and dies with the node
+# (PR_SET_PDEATHSIG, and it watches its parent).
 _POLLER = """
 import ctypes, os, signal, sys
 parent = int(sys.argv[1])
@@ -175,18 +177,27 @@ while os.getppid() == parent:
 """
 
 
-def keep_awake() -> subprocess.Popen[bytes] | None:
-    """Pin the calling thread (the loop) to the last CPU and start the poller there (see above);
-    None when the machine has a single CPU or the scheduler refuses."""
+def keep_awake() -> list[subprocess.Popen[bytes]]:
+    """Pin the calling thread (the loop) to the last CPU it may use and start a poller on each of
+    those CPUs (see above); none on a single CPU or when the system refuses."""
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
-        return None
-    cpu = cpus[-1]
+        return []
+    pollers: list[subprocess.Popen[bytes]] = []
     try:
-        os.sched_setaffinity(0, {cpu})
-        return subprocess.Popen(
-            [sys.executable, "-c", _POLLER, str(os.getpid()), str(cpu)],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
+        os.sched_setaffinity(0, {cpus[-1]})
+        for cpu in cpus:
+            pollers.append(subprocess.Popen(
+                [sys.executable, "-c", _POLLER, str(os.getpid()), str(cpu)],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            ))  # fmt: skip
     except (OSError, ValueError):
-        return None
+        pass
+    return pollers
+
+
+def stop_pollers(pollers: list[subprocess.Popen[bytes]]) -> None:
+    for p in pollers:
+        p.kill()
+    for p in pollers:
+        p.wait()

@@ -58,7 +58,7 @@ class MotionNodeConfig:
     busy_wait: float = 0.0002  # s, spin this long before each deadline instead of sleeping
     realtime: bool = True  # try SCHED_FIFO for the loop thread (sleep overshoot ~10 us instead of ~65 us)
     realtime_priority: int = 10
-    keep_awake: bool = False  # keep the loop's CPU from idling (pipeline.nodes.deadlines.keep_awake)
+    keep_awake: bool = True  # with realtime: no CPU idles (halts) between cycles (deadlines.keep_awake)
 
     def __post_init__(self) -> None:
         positive = ("rate", "state_rate", "record_rate", "max_set_age", "joint_state_timeout",

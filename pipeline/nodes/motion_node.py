@@ -59,7 +59,7 @@ from pipeline.bus import Bus
 from pipeline.errors import NodeError
 from pipeline.nodes.arm_command import ArmCommand
 from pipeline.nodes.arm_links import LinkMonitor, moving_links
-from pipeline.nodes.deadlines import Deadlines, keep_awake, set_realtime
+from pipeline.nodes.deadlines import Deadlines, keep_awake, set_realtime, stop_pollers
 from pipeline.nodes.exclusive import DriverClaim
 from pipeline.nodes.intake import Intake
 from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
@@ -194,9 +194,13 @@ class MotionNode:
             if stacked is None and obstacles:  # (a problem arose meanwhile: decided on the exact shapes)
                 stacked = ObstacleArrays.stack(obstacles, 3)
             hold = None if self.phase == "moving" else self.gen.target  # the hold point must stay outside too
-            inside, target_inside, hold_inside = containing(
-                obstacles, stacked, self.gen.position, self.final_target, hold
+            # the generator's point and the arm's own tool (it may lag the point by centimetres:
+            # an obstacle whose surface passes between them would otherwise be accepted around it)
+            q = self.arm.q if self.arm.measured is None else self.arm.measured
+            inside, tool_inside, target_inside, hold_inside = containing(
+                obstacles, stacked, self.gen.position, self.robot.tool_position(q), self.final_target, hold
             )
+            inside += [i for i in tool_inside if i not in inside]
             bad = set(inside) | set(target_inside)
             keep = [o for o in obstacles if o.id not in bad]
             events = self.arm.events(self.gen)
@@ -385,15 +389,13 @@ class MotionNode:
         """Run the loop until ``stop`` is set (or duration / reached); returns the summary."""
         c = self.config
         self.realtime = c.realtime and set_realtime(c.realtime_priority)
-        poller = keep_awake() if c.keep_awake else None
+        pollers = keep_awake() if c.keep_awake and self.realtime else []
         if self.realtime:
             self.deadlines.busy_wait = min(self.deadlines.busy_wait, 0.00005)  # FIFO wakes on time
         try:
             return self._loop(stop)
         finally:
-            if poller is not None:
-                poller.kill()
-                poller.wait()
+            stop_pollers(pollers)
             if self.realtime:
                 set_realtime(0)
             self.reporter.close()

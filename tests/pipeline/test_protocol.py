@@ -345,7 +345,9 @@ def test_decode_cache_keeps_exactly_the_obstacles_within_the_tolerance(seed: int
         elif kind == "int":  # an integer where a float was (a semi-axis rounded to 0 is out of range)
             o[key][j] = round(o[key][j])
         elif kind == "bad":
-            o[key][j] = [True, "0.1", None, -1.0][rng.integers(4)]
+            o[key][j] = [True, "0.1", None, -1.0][
+                rng.integers(4 if key == "semi_axes" else 3)
+            ]  # (-1: a centre, a quaternion component)
             valid = False
         if kind != "bad":
             valid = valid and min(o["semi_axes"]) >= 1e-3  # (a semi-axis pushed below its range)
