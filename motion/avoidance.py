@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motion.errors import GeneratorError, ShapeError
+from motion.kernels import levels_at
 from motion.superellipsoid import Superellipsoid, check_ranges, levels
 from motion.validation import (
     COORD_MAX,
@@ -160,6 +161,15 @@ def geometry(obs: ObstacleArrays, p: ArrayLike) -> Geometry:
     local_normal = np.sign(s) * np.abs(s) ** (two_m - 1.0) / obs.semi_axes
     normal = np.einsum("kij,kj->ki", obs.rotation, local_normal)
     return Geometry(h=h, distance=d, f=f, gap=d - f * d, normal=normal, offset=offset)
+
+
+def point_levels(obs: ObstacleArrays, p: ArrayLike) -> NDArray[np.float64]:
+    """The level h^(1/2m) of point p (n,) in every obstacle (K,): 1 on a surface, < 1 inside. The
+    compiled pass of :func:`motion.kernels.levels_at` (~5 us for 64 obstacles against ~50 us for
+    :func:`geometry`, which also gives the normals)."""
+    out = np.empty(len(obs.exponent))
+    levels_at(np.asarray(p, dtype=float), obs.center, obs.semi_axes, obs.rotation, obs.exponent, out)
+    return out
 
 
 @dataclass(frozen=True)

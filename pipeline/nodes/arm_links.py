@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.avoidance import Obstacle, ObstacleArrays, geometry
+from motion.avoidance import Obstacle, ObstacleArrays, point_levels
 from motion.robot import LinkCapsules, Robot
 from motion.robot.clearance import PackedShapes, capsule_clearance
 
@@ -81,7 +81,7 @@ class LinkMonitor:
             self._shapes = PackedShapes(np.zeros((0, 3)), np.zeros((0, 3, 3)), np.ones((0, 3)), np.ones(0))
             self._reach = np.zeros(0)
             return
-        counted = 1.0 / geometry(stacked, self.robot.reach_center).f >= 1.0  # not around the shoulder
+        counted = point_levels(stacked, self.robot.reach_center) >= 1.0  # not around the shoulder
         self._ids = tuple(o.id for o, c in zip(obstacles, counted) if c)
         self._shapes = PackedShapes(
             stacked.center[counted],

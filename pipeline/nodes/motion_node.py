@@ -112,16 +112,15 @@ class MotionNode:
         except GeneratorError as exc:
             raise NodeError(str(exc)) from exc
         self.lock = threading.Lock()  # the generator and the node's set/target state
+        helper_priority = max(1, config.realtime_priority // 2) if config.realtime else 0  # intake, reporter
         self.intake = Intake(self.robot, self._apply_set, self._apply_target, move_tolerance=config.move_tolerance,
                              max_set_age=config.max_set_age,
-                             realtime_priority=max(1, config.realtime_priority // 2) if config.realtime else 0,
+                             realtime_priority=helper_priority,
                              quiet=lambda n: self.deadlines.wait_quiet(n * PARSE_S_PER_BYTE))  # fmt: skip
         self.claim = DriverClaim(bus)
         self.deadlines = Deadlines(self.dt, config.busy_wait)
         self.report = Report(self)
-        self.reporter = Reporter(self, config.state_rate)
-        if config.realtime:
-            self.reporter.realtime_priority = max(1, config.realtime_priority // 2)
+        self.reporter = Reporter(self, config.state_rate, realtime_priority=helper_priority)
         self.realtime = False
         self.status, self.detail = "waiting", ""
         self.phase = "idle"

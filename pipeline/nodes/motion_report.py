@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 import pipeline.recording as rec_paths
-from motion.kernels import levels_at
+from motion.avoidance import point_levels
 from pipeline.nodes.arm_links import LinkClearance
 from pipeline.protocol import ObstacleSet, State
 
@@ -80,8 +80,7 @@ class Report:
         if arr is None or len(arr.exponent) != len(ids):
             self.levels = np.zeros(0)
             return
-        self.levels = np.empty(len(ids))
-        levels_at(n.ee, arr.center, arr.semi_axes, arr.rotation, arr.exponent, self.levels)
+        self.levels = point_levels(arr, n.ee)
         np.minimum(self._least, self.levels, out=self._least)
         if self.levels.min() < 1.0:
             self.penetrated = True
@@ -146,11 +145,9 @@ class Report:
             perception_warnings=n.warnings,
         )
 
-    def publish(self, measured: bool = False) -> None:
-        """Build and send the state; ``measured``: the tool and links were measured in the cycles
-        just before (the loop spreads a state over three cycles), else measured here."""
-        if not measured:
-            self.measure()  # the state says where the arm is now, not at the last measurement
+    def publish(self) -> None:
+        """Measure the tool (the state says where the arm is now), then build and send the state."""
+        self.measure()
         if self.link is None:
             self.measure_links()
         self._state_seq += 1
@@ -206,6 +203,7 @@ class Report:
             if self.least_link is None
             else {"link": self.least_link.link, "obstacle": self.least_link.obstacle},
             "min_link_clearance_cycles": n.arm.least_cycle if math.isfinite(n.arm.least_cycle) else None,
+            "reporter_errors": n.reporter.errors,
             "tool_refused": n.arm.guard.refused,  # tool mode: cycles the tool guard refused / halved
             "tool_halved": n.arm.guard.halved,
             "tool_resyncs": n.arm.resyncs,

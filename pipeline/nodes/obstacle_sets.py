@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.avoidance import Obstacle, ObstacleArrays, geometry
+from motion.avoidance import Obstacle, ObstacleArrays, point_levels
 from motion.generator import Generator
 from motion.robot import WholeArm
 
@@ -31,7 +31,7 @@ def containing(
         if stacked is None or p is None:
             out.append([])
             continue
-        levels = 1.0 / geometry(stacked, p).f
+        levels = point_levels(stacked, p)
         out.append([o.id for o, lv in zip(obstacles, levels) if lv <= INSIDE])
     return out
 

@@ -29,12 +29,16 @@ class Reporter:
     """Thread measuring and publishing the state of one :class:`MotionNode` (typed loosely: no
     import circle). :meth:`start` after the node's first state, :meth:`close` at its end."""
 
-    def __init__(self, node: Any, state_rate: float, measure_rate: float = MEASURE_RATE) -> None:
+    def __init__(
+        self, node: Any, state_rate: float, measure_rate: float = MEASURE_RATE, realtime_priority: int = 0
+    ) -> None:
         self.node = node
         self.measure_period = 1.0 / max(measure_rate, state_rate)
         self.state_every = max(1, round(max(measure_rate, state_rate) / state_rate))
-        self.realtime_priority = 0  # > 0: SCHED_FIFO priority of the thread (below the loop's)
-        self.errors = 0
+        self.realtime_priority = (
+            realtime_priority  # > 0: SCHED_FIFO priority of the thread (below the loop's)
+        )
+        self.errors = 0  # cycles that raised (the summary's ``reporter_errors``)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 

@@ -274,14 +274,15 @@ class ObstacleSet:
             batch = _near_all(raw, hits, tolerance)
         for i, o in enumerate(raw):
             hit = hits[i]
-            try:
-                same = (
-                    hit is not None
-                    and (bool(batch[i]) if batch is not None else _plain(o))
-                    and (batch is not None or hit[0] == o or (tolerance > 0 and _near(o, hit[0], tolerance)))
-                )
-            except OverflowError:  # an integer beyond double range: obstacle_from_wire names it
+            if hit is None:
                 same = False
+            elif batch is not None:
+                same = bool(batch[i])
+            else:
+                try:
+                    same = _plain(o) and (hit[0] == o or (tolerance > 0 and _near(o, hit[0], tolerance)))
+                except OverflowError:  # an integer beyond double range: obstacle_from_wire names it
+                    same = False
             if same and hit is not None:
                 built.append(hit[1])
                 wire.append(hit[0])  # the kept obstacle's own wire form stays the reference

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from motion import kernels
-from motion.avoidance import Obstacle, ObstacleArrays, activate, geometry, ppc_signal, ppc_terms
+from motion.avoidance import Obstacle, ObstacleArrays, activate, geometry, point_levels, ppc_signal, ppc_terms
 from motion.superellipsoid import Superellipsoid
 
 P0 = np.array([-0.494, 0.285, 0.021])
@@ -97,3 +97,17 @@ def test_kernel_matches_numpy_in_any_dimension(dim):
     u = np.zeros(dim)
     assert kernels.signal_at(p, arr.center, arr.semi_axes, arr.rotation, par, u)
     assert np.allclose(u, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_point_levels_match_the_geometry() -> None:
+    """The compiled levels of a point (what the motion node measures and decides containment by)
+    against the numpy geometry, rotated shapes and exponents from 1 to 20."""
+    rng = np.random.default_rng(3)
+    obs = [
+        Obstacle(str(i), Superellipsoid.from_quaternion(rng.uniform(-1, 1, 3), rng.uniform(0.05, 0.3, 3),
+                                                        float(rng.choice([1.0, 2.0, 3.5, 8.0, 20.0])), rng.normal(size=4)))
+        for i in range(64)
+    ]  # fmt: skip
+    arrays = ObstacleArrays.stack(obs, 3)
+    for p in rng.uniform(-1.5, 1.5, (200, 3)):
+        np.testing.assert_allclose(point_levels(arrays, p), 1.0 / geometry(arrays, p).f, rtol=1e-12)
