@@ -14,7 +14,7 @@ from perception.cloud import flat_points, rays
 from perception.footprint import split_components
 from perception.frames import Intrinsics
 from perception.geometry import in_convex_hull, invert
-from perception.grow import boxes, grow, move_components, nearest_component, stats
+from perception.grow import grow, move_components, nearest_component, stats
 from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
 from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
@@ -126,7 +126,8 @@ def small_labels(f: FrameState, segs: Segments, opts: ClusterOptions) -> NDArray
     starts, counts = segs.starts[few], segs.counts[few]
     idx = np.repeat(starts - np.cumsum(np.r_[0, counts[:-1]]), counts) + np.arange(int(counts.sum()))
     pts = flat_points(f.z, segs.order[idx], f.intr, f.stride)  # camera frame: spans do not depend on it
-    lo, hi = boxes(pts, np.r_[0, np.cumsum(counts)])
+    ends = np.cumsum(counts)
+    lo, hi, _ = stats(pts, ends - counts, ends)
     out[few - 1] = np.linalg.norm(hi - lo, axis=1) <= opts.noise_extent
     return out
 

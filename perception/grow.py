@@ -21,38 +21,6 @@ from perception.segment import Segments
 
 
 @numba.njit(cache=True, nogil=True)
-def _boxes(
-    points: NDArray[np.float32], starts: NDArray[np.intp]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Lowest and highest coordinates (k, 3) of each group ``points[starts[g]:starts[g + 1]]``."""
-    k = len(starts) - 1
-    lo = np.zeros((k, 3))
-    hi = np.zeros((k, 3))
-    for g in range(k):
-        a, b = starts[g], starts[g + 1]
-        if b <= a:
-            continue
-        for d in range(3):
-            lo[g, d] = np.inf
-            hi[g, d] = -np.inf
-        for i in range(a, b):
-            for d in range(3):
-                v = np.float64(points[i, d])
-                lo[g, d] = min(lo[g, d], v)
-                hi[g, d] = max(hi[g, d], v)
-    return lo, hi
-
-
-def boxes(
-    points: NDArray[np.float32], starts: NDArray[np.intp]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Axis-aligned boxes (lowest, highest: (k, 3) each) of the point groups delimited by
-    ``starts`` (k + 1,), in the points' frame: the size bound of a noise component, and the box
-    a small component's obstacle is built on."""
-    return _boxes(np.ascontiguousarray(points), np.asarray(starts, dtype=np.intp))
-
-
-@numba.njit(cache=True, nogil=True)
 def _stats(
     points: NDArray[np.float32], starts: NDArray[np.intp], stops: NDArray[np.intp]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field, replace
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from motion.errors import PPCError
 from ppc_data import data_path
 
 SYNTHETIC = data_path("datasets", "synthetic-paper")
@@ -301,9 +303,10 @@ def main(argv: list[str] | argparse.Namespace | None = None) -> int:
 
     args = options(argv)
     warm_up()
-    config = replace(PerceptionConfig(), stride=max(1, int(args.stride)))
+    # (validated by PerceptionConfig: a stride < 1 or a negative grid_pixels is refused, naming it)
+    config = replace(PerceptionConfig(), stride=int(args.stride))
     if args.grid_pixels is not None:
-        config = replace(config, grid_pixels=max(0, int(args.grid_pixels)))
+        config = replace(config, grid_pixels=int(args.grid_pixels))
     tmp = None
     if args.dataset is not None:
         targets = [("dataset", Path(args.dataset))]
@@ -333,5 +336,9 @@ def main(argv: list[str] | argparse.Namespace | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # (``ppc bench perception`` reports errors through the ppc command)
+    try:
+        raise SystemExit(main())
+    except PPCError as exc:
+        print(f"bench_perception: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
