@@ -137,6 +137,27 @@ class ObstacleArrays:
             eta=np.array([o.eta for o in obstacles], dtype=float),
         )
 
+    def write(self, idx: NDArray[np.int64], obstacles: Sequence[Obstacle]) -> None:
+        """Rows ``idx`` rewritten in place from ``obstacles`` (one per row, of this dimension)."""
+        for k, o in zip(idx.tolist(), obstacles):
+            self.center[k], self.semi_axes[k], self.rotation[k] = (
+                o.shape.center,
+                o.shape.semi_axes,
+                o.shape.rotation,
+            )
+            self.exponent[k], self.gain[k], self.eta[k] = o.shape.exponent, o.gain, o.eta
+
+    def take(self, idx: NDArray[np.int64]) -> ObstacleArrays:
+        """The obstacles ``idx`` (copies of their rows)."""
+        return ObstacleArrays(
+            self.center[idx],
+            self.semi_axes[idx],
+            self.exponent[idx],
+            self.rotation[idx],
+            self.gain[idx],
+            self.eta[idx],
+        )
+
 
 @dataclass(frozen=True)
 class Geometry:

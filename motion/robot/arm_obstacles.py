@@ -1,10 +1,11 @@
 """The obstacles of a whole-arm controller stacked as arrays for its kernels: the link obstacles
 (every 3-D obstacle but the keep-out regions around the shoulder) and the tool's (every 3-D
-obstacle), in one vectorised pass, and a few moved obstacles rewritten in place."""
+obstacle), in one vectorised pass, and a few moved obstacles rewritten in place; the activation of
+capsule-obstacle pairs (pair p = capsule * n_obstacles + k)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,3 +90,25 @@ def rewrite_rows(
             pk.centers[link], pk.rotations[link] = centers[t], rotations[t]
             pk.semi_axes[link], pk.exponents[link], link_reach[link] = axes[t], exps[t], reach[t]
     return True
+
+
+def pair_rows(obstacle_ids: Sequence[str], chosen: Iterable[str], capsules: int) -> NDArray[np.int64]:
+    """The pair indices of the ``chosen`` link obstacles, every capsule (p = capsule * n + k)."""
+    wanted = set(chosen)
+    cols = np.array([k for k, i in enumerate(obstacle_ids) if i in wanted], dtype=np.int64)
+    return (np.arange(capsules)[:, None] * len(obstacle_ids) + cols[None, :]).ravel()
+
+
+def activate_pairs(
+    lb: NDArray[np.float64],
+    rho: NDArray[np.float64],
+    active: NDArray[np.float64],
+    pairs: NDArray[np.int64] | None,
+    activation: float,
+    eta: float,
+) -> None:
+    """(Re-)activate ``pairs`` (None: every pair) from their clearance bounds ``lb`` (m) at the
+    current configuration: band ``rho = max(g, g*) + eta``, active while ``g < rho``."""
+    p = slice(None) if pairs is None else pairs
+    rho[p] = np.maximum(lb[p], activation) + eta
+    active[p] = (lb[p] < rho[p]).astype(float)

@@ -82,7 +82,7 @@ from motion.errors import GeneratorError, RobotError
 from motion.generator import Dynamics, Generator, GeneratorOptions
 from motion.robot import arm_kernels as ak
 from motion.robot.acceptance import EVALUATE, guard_evaluate, tool_speed_bound
-from motion.robot.arm_obstacles import Stack, rewrite_rows, stack_obstacles
+from motion.robot.arm_obstacles import Stack, activate_pairs, pair_rows, rewrite_rows, stack_obstacles
 from motion.robot.arm_options import MAX_ROWS, ArmCycle, ArmOptions
 from motion.robot.chain import capsule_ends, joint_frames, tool_kinematics, world_axes
 from motion.robot.clik import Clik, ClikOptions
@@ -139,16 +139,16 @@ class WholeArm:
         self.generator = generator or Generator(
             start, target, obstacles, dynamics=dynamics, options=options or GeneratorOptions(), dt=dt
         )
-        a = arm_options
-        self._cfg = np.zeros(ak.CFG_SIZE)
-        self._cfg[ak.CFG_GSTAR], self._cfg[ak.CFG_ETA], self._cfg[ak.CFG_GAIN] = a.activation, a.eta, a.gain
-        self._cfg[ak.CFG_RATE], self._cfg[ak.CFG_MARGIN], self._cfg[ak.CFG_EVAL] = (
+        a, cfg = arm_options, np.zeros(ak.CFG_SIZE)
+        cfg[ak.CFG_GSTAR], cfg[ak.CFG_ETA], cfg[ak.CFG_GAIN], cfg[ak.CFG_RATE] = (
+            a.activation,
+            a.eta,
+            a.gain,
             a.rate,
-            a.margin,
-            a.evaluate,
         )
-        self._cfg[ak.CFG_MAXREP] = a.max_repulsion
-        self._cfg[ak.CFG_TOOL_ZONE] = a.tool_zone
+        cfg[ak.CFG_MARGIN], cfg[ak.CFG_EVAL], cfg[ak.CFG_MAXREP] = a.margin, a.evaluate, a.max_repulsion
+        cfg[ak.CFG_TOOL_ZONE] = a.tool_zone
+        self._cfg = cfg
         self._rows = np.empty((MAX_ROWS, n))
         self._b = np.empty(MAX_ROWS)
         self._z = np.zeros(n)
@@ -171,8 +171,10 @@ class WholeArm:
             )
 
     # -- obstacles and events ------------------------------------------------------------------
-    def _sync_obstacles(self, reactivate: bool) -> None:
-        """Restack the link obstacles from the generator's and re-evaluate every pair at q.
+    def _sync_obstacles(self, reactivate: bool | Sequence[str]) -> None:
+        """Restack the link obstacles from the generator's and re-evaluate every pair at q;
+        ``reactivate``: every pair, none (the others keep their bands), or the pairs of these
+        obstacle ids only (every pair when the rows were restacked: their order may change).
 
         Stacked in one vectorised pass (~130 us for 64 obstacles; per-obstacle Python cost ~0.8 ms
         on the node's 1 kHz thread); a few moved obstacles only have their rows rewritten
@@ -181,6 +183,7 @@ class WholeArm:
         robot = self.robot
         obstacles = self.generator.obstacles
         synced: list[Obstacle] | None = getattr(self, "_synced", None)
+        restacked = False
         moved = None if synced is None or len(synced) != len(obstacles) else [
             i for i, (a, b) in enumerate(zip(synced, obstacles)) if a is not b
         ]  # fmt: skip
@@ -192,11 +195,11 @@ class WholeArm:
         ):
             self._synced = obstacles
         elif moved is None or moved:
-            self._synced = obstacles
+            self._synced, restacked = obstacles, True
             self._stack: Stack = stack_obstacles(obstacles, robot.reach_center)
             self._obstacle_ids, self._packed, self._reach, self._tool_ids, self._tool, _ = self._stack
         pairs = len(robot.capsules) * len(self._obstacle_ids)
-        old_active = getattr(self, "_active", None)
+        old_active, old_rho = getattr(self, "_active", None), getattr(self, "_rho", None)
         self._lb = np.full(pairs, -np.inf)
         self._exact = np.zeros(pairs, dtype=np.int64)
         self._normal = np.zeros((pairs, 3))
@@ -213,10 +216,13 @@ class WholeArm:
         r = robot
         guard_evaluate(self.q, r.chain_parents, r.chain_placements, r.chain_axes, self._tool_joint, self._tool_local,
                        *self._tool, EVALUATE, self._scratch, self._tool_clear)  # fmt: skip
-        if reactivate or old_active is None or len(old_active) != pairs:
-            # every pair (re-)activated from the current configuration: rho = max(g, g*) + eta
-            self._rho[:] = np.maximum(self._lb, self.arm_options.activation) + self.arm_options.eta
-            self._active[:] = (self._lb < self._rho).astype(float)
+        if reactivate is True or restacked or old_active is None or len(old_active) != pairs:
+            chosen = None  # every pair
+        else:
+            self._rho[:], self._active[:] = old_rho, old_active
+            chosen = pair_rows(self._obstacle_ids, reactivate or (), len(robot.capsules))
+        a = self.arm_options
+        activate_pairs(self._lb, self._rho, self._active, chosen, a.activation, a.eta)
 
     def set_joints(self, q: ArrayLike) -> None:
         """Restart from the measured joints ``q`` (rad) on the same generator, as a new controller
@@ -307,14 +313,17 @@ class WholeArm:
         self._sync_obstacles(reactivate=False)
 
     def update_obstacle(self, obstacle: Obstacle) -> None:
+        """An obstacle moved: its pairs re-activated from the current configuration."""
         self.generator.update_obstacle(obstacle)
-        self._sync_obstacles(reactivate=True)
+        self._sync_obstacles(reactivate=[obstacle.id])
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> dict[str, list[str]]:
         """A whole obstacle set by id (live perception), see Generator.set_obstacles."""
         changed = self.generator.set_obstacles(obstacles)
-        if any(changed.values()):
+        if changed["added"] or changed["removed"]:
             self._sync_obstacles(reactivate=True)
+        elif changed["moved"]:  # the same ids: only the moved obstacles' pairs re-activated
+            self._sync_obstacles(reactivate=changed["moved"])
         return changed
 
     # -- state ---------------------------------------------------------------------------------
@@ -373,27 +382,10 @@ class WholeArm:
         m = 0
         if self._obstacle_ids:
             m = ak.link_terms(
-                self._seg,
-                r.capsules.joints,
-                r.ancestors,
-                self._work,
-                self._zaxes,
-                len(self._obstacle_ids),
-                self._lb,
-                self._exact,
-                self._normal,
-                self._tpar,
-                self._mask,
-                self._active,
-                self._rho,
-                self._cfg,
-                r.capsules.radii,
-                self._pose[:3, 3],
-                self._target,
-                self._rows,
-                self._b,
-                self._z,
-            )
+                self._seg, r.capsules.joints, r.ancestors, self._work, self._zaxes, len(self._obstacle_ids),
+                self._lb, self._exact, self._normal, self._tpar, self._mask, self._active, self._rho, self._cfg,
+                r.capsules.radii, self._pose[:3, 3], self._target, self._rows, self._b, self._z,
+            )  # fmt: skip
         qdot = self.clik.velocity_at(
             self._jac, self._pose[:3, 3], self._pose[:3, :3], self.q, p_des, v_des, self._z
         )

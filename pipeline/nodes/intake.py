@@ -4,10 +4,11 @@ Zenoh's callbacks only copy the payload into a mailbox (microseconds). Targets a
 are small and decoded there. Obstacle sets are not: decoding and validating 64 obstacles in
 Python takes ~1.5 ms. The callback queues raw sets; the intake thread takes the queue, decodes the
 **newest** set, checks its age, and hands it to the node's ``apply_set`` (which takes the node's
-lock while it changes the generator). The older sets of the batch are then only validated (a
-malformed one is counted by reason) as long as no newer set is waiting; the rest, and any beyond
-``QUEUE`` waiting sets, are dropped unread and counted as ``shed``: under overload the node sheds
-load instead of queueing it. The control loop never waits for a decode, and never
+lock while it changes the generator). The older sets of the batch join a backlog that is only
+validated (a malformed one is counted by reason) while no newer set is waiting, so a burst delays
+their counting but never the newest set. Raw sets beyond ``QUEUE`` waiting, and backlog beyond
+``QUEUE``, are dropped unread and counted as ``shed``: under overload the node sheds load instead
+of queueing it, and memory stays bounded. The control loop never waits for a decode, and never
 acts on a set older than ``max_set_age`` (counted as ``stale``).
 
 Age of a set: receive time minus ``stamp`` when ``stamp`` is a live Unix time (within
@@ -90,6 +91,7 @@ class Intake:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._raw_sets: deque[tuple[bytes, float, str]] = deque()  # undecoded sets, arrival (Unix), key
+        self._unchecked: deque[tuple[bytes, float, str]] = deque()  # older sets to validate (intake thread)
         self._target: Target | None = None
         self._joint_state: tuple[JointState, float] | None = None  # state, its time (Unix)
         self.cache: dict = {}  # decode cache (intake thread only), see ObstacleSet.from_bytes
@@ -195,16 +197,19 @@ class Intake:
         with self.lock:
             batch, self._raw_sets = self._raw_sets, deque()
             target, self._target = self._target, None
+            if batch:  # older sets join the backlog to validate; the oldest beyond QUEUE are shed
+                self._unchecked.extend(batch.popleft() for _ in range(len(batch) - 1))
+                while len(self._unchecked) > QUEUE:
+                    self._unchecked.popleft()
+                    self.counts["obstacle_sets_shed"] += 1
         if target is not None:
             self._apply_target(target)
         if batch:
             self._take_set(*batch.pop(), recovering=recovering)
-        while batch:  # validated for the counts only (a newer set was applied), while time allows
-            if self._raw_sets:  # newer sets wait: the rest is shed unread
-                with self.lock:
-                    self.counts["obstacle_sets_shed"] += len(batch)
-                break
-            payload, _, key = batch.popleft()
+        # validated for the counts only (a newer set was applied), while no newer set waits: a
+        # newer set is applied first, and the backlog waits for the next quiet moment
+        while self._unchecked and not self._raw_sets:
+            payload, _, key = self._unchecked.popleft()
             if self.quiet is not None:
                 self.quiet(len(payload))
             try:

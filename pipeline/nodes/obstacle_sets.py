@@ -2,9 +2,10 @@
 
 Containment is decided for the whole set at once on its stacked arrays (one vectorised evaluation
 of the level h^(1/2m) per point), with the generator's own threshold, so an obstacle the node keeps
-is one the generator accepts. A set that changes few ids is applied id by id (each change restacks
-once, ~0.1 ms for 64 obstacles); a larger change as a whole (``Generator.set_obstacles``), and any
-change to the whole-arm controller (``WholeArm.set_obstacles``: its link pairs re-evaluated once).
+is one the generator accepts. A set is applied in one ``set_obstacles`` call (tool or whole arm):
+when only some obstacles moved, their rows are rewritten in place and only they are re-activated
+(the generator's barriers and the link pairs of those obstacles), ~0.3 ms for 64 obstacles; a set
+that adds or removes ids is restacked.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from motion.generator import Generator
 from motion.robot import WholeArm
 
 INSIDE = 1.0 + 1e-9  # a level at or below this is inside or on a surface (as the generator decides)
-FEW_CHANGES = 2  # apply up to this many changed ids one by one (cheaper than a whole-set restack)
 
 
 def containing(
@@ -38,20 +38,9 @@ def containing(
 
 def apply_by_id(gen: Generator | WholeArm, current: dict[str, Obstacle], keep: list[Obstacle]) -> None:
     """Make ``keep`` the generator's set: new ids appear, missing ones vanish, changed ones move
-    (an unchanged id is the same object: the decode cache reuses it). The whole-arm controller
-    takes any change as one set: each of its events re-evaluates every link pair (~0.7 ms for 64)."""
-    new = {o.id: o for o in keep}
-    removed = [i for i in current if i not in new]
-    changed = [o for o in keep if current.get(o.id) is not o]
-    if not (removed or changed):
+    (an unchanged id is the same object: the decode cache reuses it). One ``set_obstacles`` call:
+    with the same ids only the moved rows are rewritten and re-activated (the tool's barriers and
+    the whole arm's link pairs alike); a refused set changes nothing."""
+    if len(current) == len(keep) and all(current.get(o.id) is o for o in keep):
         return
-    if len(removed) + len(changed) > FEW_CHANGES or isinstance(gen, WholeArm):
-        gen.set_obstacles(keep)
-        return
-    for i in removed:
-        gen.remove_obstacle(i)
-    for o in changed:
-        if o.id in current:
-            gen.update_obstacle(o)
-        else:
-            gen.add_obstacle(o)
+    gen.set_obstacles(keep)

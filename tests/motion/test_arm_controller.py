@@ -96,6 +96,41 @@ def test_an_obstacle_appearing_on_a_link_only_lets_it_get_out():
     assert all(b >= a - 1e-12 or b > 0 for a, b in zip([before] + least[:-1], least))  # never deeper
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_a_set_moving_some_obstacles_equals_moving_them_one_by_one(seed):
+    """``set_obstacles`` with the same ids (live perception's usual set) re-activates only the
+    moved obstacles' link pairs, as ``update_obstacle`` on each moved id does: the cycles after it
+    are the same, and safe."""
+    lwr = load_robot("lwr4plus")
+    q0 = np.radians([-30, 70, 0, -80, 0, 30, 0])
+    rng = np.random.default_rng(seed)
+
+    def balls(n: int) -> list[Obstacle]:
+        centres = np.array([-0.32, -0.03, 0.54]) + rng.uniform(-0.25, 0.25, (n, 3))
+        return [
+            Obstacle(f"b{i}", Superellipsoid(c, rng.uniform(0.03, 0.06, 3))) for i, c in enumerate(centres)
+        ]
+
+    obstacles = next(
+        o for o in iter(lambda: balls(6), None) if lwr.link_clearance(q0, [b.shape for b in o]).min() > 0.05
+    )
+    target = [-0.495, -0.3, 0.18]
+    a, b = WholeArm(lwr, q0, target, obstacles), WholeArm(lwr, q0, target, obstacles)
+    for _ in range(200):
+        a.step(), b.step()
+    moved = [
+        Obstacle(o.id, Superellipsoid(o.shape.center + [0.0, 0.0, 0.01], o.shape.semi_axes))
+        for o in obstacles[:2]
+    ]
+    assert a.set_obstacles(moved + obstacles[2:])["moved"] == ["b0", "b1"]
+    for o in moved:
+        b.update_obstacle(o)
+    for _ in range(300):
+        ca, cb = a.step(), b.step()
+        np.testing.assert_array_equal(ca.q, cb.q)
+    assert a.min_clearance > 0
+
+
 @pytest.mark.parametrize(
     "field, value, message",
     [

@@ -98,3 +98,37 @@ def test_configuration_space_of_any_dimension(seed, dim):
     gen = Generator(start, target, obstacles, dt=0.005)
     positions, _ = gen.run(1500)
     assert_outside(obstacles, positions)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), k=st.integers(1, 8), dim=st.sampled_from([2, 3]))
+def test_a_set_moving_some_obstacles_equals_moving_them_one_by_one(seed, k, dim):
+    """``set_obstacles`` with the same ids rewrites the moved rows in place: the barriers, the
+    signal and the motion after it are those of ``update_obstacle`` called on each moved id."""
+    rng = np.random.default_rng(seed)
+    obstacles = random_obstacles(rng, k, dim)
+    start, target = free_point(rng, obstacles, dim), free_point(rng, obstacles, dim)
+    a, b = (Generator(start, target, obstacles, dt=0.001) for _ in range(2))
+    a.run(500, record=False)
+    b.run(500, record=False)
+    moved = random_obstacles(rng, k, dim)  # same ids o0..o{k-1}, new shapes, gains and margins
+    pick = rng.random(k) < 0.5
+    new = [m if p else o for o, m, p in zip(obstacles, moved, pick)]
+    try:
+        changed = a.set_obstacles(new)
+    except GeneratorError:
+        with pytest.raises(GeneratorError):
+            for o, p in zip(new, pick):
+                if p:
+                    b.update_obstacle(o)
+        return
+    for o, p in zip(new, pick):
+        if p:
+            b.update_obstacle(o)
+    assert changed["moved"] == [o.id for o, p in zip(new, pick) if p] and not changed["added"]
+    assert [o.id for o in a.obstacles] == [o.id for o in b.obstacles]
+    np.testing.assert_array_equal(a.signal(), b.signal())
+    pa, _ = a.run(1500)
+    pb, _ = b.run(1500)
+    np.testing.assert_allclose(pa, pb, rtol=0, atol=1e-12)
+    assert_outside(new, pa)
