@@ -67,6 +67,7 @@ from perception.hidden import (
     columns,
     draw,
     reflect,
+    sample_rows,
     unit_view,
 )
 from perception.hulls import hull_vertices, hulls_and_footprint
@@ -328,36 +329,25 @@ def fit_object(
     # one array: the core points, the loose ones, room for the columns; the observed points keep
     # their precision (float32 from the depth image: the kernels read them exactly into float64),
     # the virtual ones, helpers only, are rounded to it
-    allp, n_core, n_obs = arrange(obs, mask, more, config.virtual_samples * levels)
+    allp, n_core, n_obs, zlow = arrange(obs, mask, more, config.virtual_samples * levels)
     seed = draw(np.arange(n_core), config.virtual_samples, config.seed)
     cols = columns(allp[:n_core], seed, config.rest_height, levels) if levels else np.empty((0, 3))
-    whole = (  # the whole object's reflection: the part's fill if the object is not split
-        reflect(
-            allp, np.arange(n_obs), seed, config.rest_height, config.extend_to_table, view, config.hidden_max
-        )
-        if mirrored
-        else np.empty((0, 3))
-    )
     back = (
         back_copy(allp[:n_core], seed, cols, view, config.hidden_max)
         if config.hidden_depth
         else np.empty((0, 3))
     )
-    if free is not None and len(cols) + len(whole) + len(back):  # carved, in one visibility test
-        kept = ~free(np.concatenate([cols, whole, back]))
-        cols, whole, back = (
-            cols[kept[: len(cols)]],
-            whole[kept[len(cols) : -len(back) or None]],
-            back[kept[len(kept) - len(back) :]],
-        )
+    if free is not None and len(cols) + len(back):  # carved, in one visibility test (per point)
+        kept = ~free(np.concatenate([cols, back]))
+        cols, back = cols[kept[: len(cols)]], back[kept[len(cols) :]]
     allp[n_obs : n_obs + len(cols)] = cols
     allp = allp[: n_obs + len(cols)]
     # the cut search's sample: of the core points, the columns and their copy behind (the object
     # about as solid as the fill will make it, its shape kept)
     n_shaping = n_core + len(cols) + len(back)
     pick = draw(np.arange(n_shaping), config.search_points, config.seed + 1)
-    shaping = np.concatenate([allp, back.astype(allp.dtype)]) if len(back) else allp
-    search = shaping[np.where(pick < n_core, pick, pick + (n_obs - n_core))].astype(np.float64)
+    rows = np.where(pick < n_core, pick, pick + (n_obs - n_core))  # of [allp, back]: not concatenated
+    search = sample_rows(allp, back.astype(allp.dtype), rows)  # back rounded to the points' precision
     min_count = max(8, int(config.min_part_fraction * len(search)))
     split = Splitting(
         min_count, config.max_parts, 2.0 * config.min_semi_axis, config.min_part_extent, config.split_ratio
@@ -369,8 +359,16 @@ def fit_object(
     volume = 0.0
     budget = config.max_parts - len(routed) if config.tails else 0  # parts left for the tails
     # a piece is flipped onto the table only if it holds the object's bottom (not a piece cut above)
-    zlow = float(allp[:n_obs, 2].min())
     piece_rest = zlow + PIECE_BOTTOM if zlow < config.rest_height else -1.0
+    # the whole object's reflection, the fill of an object that is not split: made only then (it
+    # reads observed rows only, which the columns written into allp above do not touch)
+    whole = np.empty((0, 3))
+    if root.children is None and mirrored:
+        ids_all = np.arange(n_obs)
+        virt = reflect(
+            allp, ids_all, seed, config.rest_height, config.extend_to_table, view, config.hidden_max
+        )
+        whole = carve(virt, free)
     for k, (node, every) in enumerate(routed):
         n_own = int(np.searchsorted(every, n_obs))  # ids are increasing: core, loose, then columns
         ids, col = every[:n_own], every[n_own:]

@@ -146,28 +146,47 @@ def reflect(
 @numba.njit(cache=True, nogil=True)
 def arrange(
     points: NDArray[np.floating], core: NDArray[np.bool_], loose: NDArray[np.floating], room: int
-) -> tuple[NDArray[np.floating], int, int]:
+) -> tuple[NDArray[np.floating], int, int, float]:
     """One array for the fit: the ``core`` points of ``points`` first, then the others and
     ``loose``, then ``room`` free rows (for the columns), in the points' own precision; returns it
-    with the counts of core and observed points. One pass, no temporary copies."""
+    with the counts of core and observed points and the observed points' lowest z. One pass, no
+    temporary copies."""
     n = points.shape[0]
     n_core = 0
     for i in range(n):
         n_core += core[i]
     n_obs = n + loose.shape[0]
     out = np.empty((n_obs + room, 3), dtype=points.dtype)
+    zlow = np.inf
     a, b = 0, n_core
-    for i in range(n):
+    for i in range(n):  # element copies: a row slice (out[a] = points[i]) makes two views a row (~35 ns)
+        r = a if core[i] else b
+        out[r, 0], out[r, 1], out[r, 2] = points[i, 0], points[i, 1], points[i, 2]
+        zlow = min(zlow, np.float64(out[r, 2]))
         if core[i]:
-            out[a] = points[i]
             a += 1
         else:
-            out[b] = points[i]
             b += 1
     for i in range(loose.shape[0]):
-        out[b] = loose[i]
+        out[b, 0], out[b, 1], out[b, 2] = loose[i, 0], loose[i, 1], loose[i, 2]
+        zlow = min(zlow, np.float64(out[b, 2]))
         b += 1
-    return out, n_core, n_obs
+    return out, n_core, n_obs, zlow
+
+
+@numba.njit(cache=True, nogil=True)
+def sample_rows(
+    points: NDArray[np.floating], more: NDArray[np.floating], rows: NDArray[np.intp]
+) -> NDArray[np.float64]:
+    """Rows ``rows`` of the concatenation ``[points, more]`` (row ``len(points) + j`` is
+    ``more[j]``), in float64, without building it (the cut search's sample of a large object)."""
+    n = points.shape[0]
+    out = np.empty((len(rows), 3))
+    for q in range(len(rows)):
+        r = rows[q]
+        for k in range(3):
+            out[q, k] = np.float64(points[r, k]) if r < n else np.float64(more[r - n, k])
+    return out
 
 
 def unit_view(view_xy: NDArray[np.float64] | None, enabled: bool) -> NDArray[np.float64]:

@@ -61,7 +61,9 @@ def _node(
     orders: NDArray[np.intp],
     split: Splitting,
 ) -> _Node:
-    lo, hi = local.min(axis=0), local.max(axis=0)
+    # the box from the sort orders (first and last along each axis): no reductions over the points
+    axes = np.arange(3)
+    lo, hi = local[orders[:, 0], axes], local[orders[:, -1], axes]
     cut = best_cut(
         local, split.min_count, split.floor, split.min_extent, split_ratio=split.split_ratio, orders=orders
     )

@@ -82,9 +82,7 @@ KEEP_EVENTS = 100  # generator events kept (the list would grow with every set a
 ARM_EVENT_S = 0.0006
 TARGET_EVENT_S = 0.0004
 QUICK_S = 0.00015
-# how long the loop waits for a set being applied, as a fraction of the period, before it holds
-# the command still for that cycle (measured: deferred cycles 1839 -> 1179 and 2103 -> 135 per 40 s)
-LOCK_WAIT = 0.5
+LOCK_WAIT = 0.5  # of a period: the loop's wait for a set being applied before it holds still
 
 
 class MotionNode:
@@ -414,8 +412,7 @@ class MotionNode:
         while not stop.is_set() and not self.claim.lost.is_set():
             dl.wait()
             now = time.monotonic()
-            # the intake may hold the lock (a set being applied): wait for it up to the middle of
-            # the period (the wait releases the GIL, so the intake ends sooner), then hold still
+            # a set being applied: wait (the GIL released, the intake ends sooner), then hold still
             if self.lock.acquire(timeout=max(0.0, dl.next + LOCK_WAIT * dl.period - time.perf_counter())):
                 try:
                     if c.external:

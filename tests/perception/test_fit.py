@@ -280,3 +280,35 @@ def test_fitting_is_deterministic() -> None:
         assert [p.shape.center.tolist() + p.shape.semi_axes.tolist() for p in f.parts] == [
             p.shape.center.tolist() + p.shape.semi_axes.tolist() for p in fits[0].parts
         ]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_fit_arrays_are_those_of_the_plain_numpy_construction(dtype) -> None:
+    """The compiled helpers of the fit's set-up (speed pass 4) give exactly what the numpy
+    expressions they replace gave: the arranged array and its lowest z, the cut search's sample
+    rows of [points, back] without the concatenation, a tree node's box from its sort orders."""
+    from perception.cuts import box_volume
+    from perception.hidden import arrange, sample_rows
+    from perception.tree import Splitting, grow_tree
+
+    rng = np.random.default_rng(3)
+    pts = rng.normal(0.0, 0.1, (1000, 3)).astype(dtype)
+    core = rng.random(1000) < 0.8
+    loose = rng.normal(0.0, 0.1, (37, 3)).astype(dtype)
+    allp, n_core, n_obs, zlow = arrange(pts, core, loose, 50)
+    want = np.concatenate([pts[core], pts[~core], loose])
+    assert (n_core, n_obs, allp.shape) == (int(core.sum()), 1037, (1087, 3)) and allp.dtype == dtype
+    np.testing.assert_array_equal(allp[:n_obs], want)
+    assert zlow == float(want[:, 2].min())
+    back = rng.normal(0.0, 0.1, (20, 3))
+    rows = rng.integers(0, len(allp) + len(back), 300)
+    plain = np.concatenate([allp, back.astype(dtype)])[rows].astype(np.float64)
+    np.testing.assert_array_equal(sample_rows(allp, back.astype(dtype), rows), plain)
+    search = rng.normal(0.0, 0.1, (400, 3))
+    root = grow_tree(search, Splitting(8, 6, 0.01, 0.02, 0.7))
+    nodes = [root]
+    while nodes:
+        node = nodes.pop()
+        lo, hi = node.local.min(axis=0), node.local.max(axis=0)
+        assert node.box == box_volume(lo, hi, 0.01)
+        nodes += node.children or []

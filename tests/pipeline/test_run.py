@@ -215,9 +215,10 @@ def test_targets_from_what_was_seen() -> None:
     unknown = ppc_run(str(DATASET), "--frames", "0", "--target-above", "nosuch")
     assert unknown.returncode == 2 and "Traceback" not in unknown.stderr, unknown.stderr
     assert "ppc run: --target-above nosuch: no object 'nosuch'" in unknown.stderr and "obj1" in unknown.stderr
-    # above the object nearest to a point over the middle of the table, 0.1 m over its top
+    # above the object nearest to a point over the middle of the table, 0.1 m over its top (the
+    # tool avoids: 16 s to the target instead of 60 s; the whole arm's run is the end-to-end test's)
     proc = ppc_run(str(DATASET), "--frames", "0", "--target-near", "0.55", "-0.06", "0.2", "--target-height", "0.1",
-                   "--json")  # fmt: skip
+                   "--avoid", "tool", "--json")  # fmt: skip
     assert proc.returncode in (0, 1) and "Traceback" not in proc.stderr, proc.stderr
     s = json.loads(proc.stdout)
     assert s["target_object"] and s["error"] is None
