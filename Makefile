@@ -35,8 +35,11 @@ check: setup
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
+# the tests on every CPU (one file per worker, so a file's tests keep their order), then the ones
+# that measure real-time behaviour alone: a deadline figure taken beside other tests would be theirs
 test: check
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile -m "not serial"
+	$(PY) -m pytest -q -m serial
 
 bench: setup
 	$(VENV)/bin/ppc bench motion

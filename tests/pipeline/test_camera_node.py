@@ -38,6 +38,7 @@ def _ready(alive: dict[str, threading.Event], procs, nodes: dict, timeout: float
                 raise AssertionError(f"the {name} node never became ready:\n{procs.stop(p)[2]}")
 
 
+@pytest.mark.serial  # time budgets from the camera start: run alone (Makefile)
 def test_recording_played_through_camera_perception_and_motion_nodes(ports, procs, tmp_path: Path) -> None:
     """The sets reach the motion node fresh and are applied: the perception node warms up before it
     is ready (a first frame compiling kernels for 20 s gave a set 20 s old, refused as stale) and a

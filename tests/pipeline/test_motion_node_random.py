@@ -8,11 +8,14 @@ from __future__ import annotations
 import json
 import time
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from node_peer import TARGET, Peer, motion_argv
 
 from pipeline.protocol import ObstacleSet, ProtocolError
+
+pytestmark = pytest.mark.serial  # real-time figures: run alone (Makefile)
 
 
 def log_uniform(lo: float, hi: float) -> st.SearchStrategy[float]:

@@ -17,6 +17,8 @@ import numpy as np
 import pytest
 from node_peer import TARGET, Peer, motion_argv
 
+pytestmark = pytest.mark.serial  # real-time figures: run alone (Makefile)
+
 SOAK = float(os.environ.get("PPC_SOAK_SECONDS", "60"))
 # memory, set rate and safety are asserted; the < 1 % deadline goal is a known shortfall on this
 # 2-core machine (issue 14 stays open): a miss of it is reported as an expected failure with the
