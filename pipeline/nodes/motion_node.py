@@ -64,7 +64,7 @@ from pipeline.nodes.exclusive import DriverClaim
 from pipeline.nodes.intake import Intake
 from pipeline.nodes.motion_config import DEFAULT_START_DEG, MotionNodeConfig
 from pipeline.nodes.motion_report import Report
-from pipeline.nodes.obstacle_sets import apply_by_id, containing
+from pipeline.nodes.obstacle_sets import containing
 from pipeline.nodes.recorder import Recorder
 from pipeline.nodes.reporter import Reporter
 from pipeline.protocol import JointCommand, ObstacleSet, Target
@@ -208,7 +208,7 @@ class MotionNode:
                 events.set_target(self.gen.position)
             previous = self._problem
             try:
-                apply_by_id(events, current, keep)
+                events.set_obstacles(keep)  # by id; a refused set changes nothing
                 if inside:
                     self._problem = (
                         f"current position inside obstacle {', '.join(map(repr, inside))} of set {msg.seq}"
