@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml | system-deps
 	$(PY) -m pip install -q -e '.[test,realsense]'
 	$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
 	@# compile the numba kernels once (cached beside the sources), not inside a timed test or run
-	$(PY) -c "from perception.perceive import warm_up; warm_up(); import motion.generator as g; g.Generator([0, 0, 0], [1, 0, 0]).step()"
+	$(PY) -c "from perception.perceive import warm_up; warm_up(); import motion.generator as g; g.Generator([0, 0, 0], [1, 0, 0]).step(); import motion.avoidance as a; a.warm_up()"
 	touch $(STAMP)
 
 setup: system-deps $(STAMP)
@@ -35,10 +35,11 @@ check: setup
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
-# the tests on every CPU (one file per worker, so a file's tests keep their order), then the ones
-# that measure real-time behaviour alone: a deadline figure taken beside other tests would be theirs
+# the tests on every CPU (one file per worker, so a file's tests keep their order; each worker's
+# perception fits on one thread, the CPUs being the workers'), then the ones that measure real-time
+# behaviour alone: a deadline figure taken beside other tests would be theirs
 test: check
-	$(PY) -m pytest -q -n auto --dist loadfile -m "not serial"
+	PPC_FIT_WORKERS=1 $(PY) -m pytest -q -n auto --dist loadfile -m "not serial"
 	$(PY) -m pytest -q -m serial
 
 bench: setup

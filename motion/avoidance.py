@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motion.errors import GeneratorError, ShapeError
-from motion.kernels import levels_at
-from motion.superellipsoid import Superellipsoid, check_ranges, levels
+from motion.point_kernels import first_violation, gaps_at, levels_at
+from motion.superellipsoid import Superellipsoid, check_ranges
 from motion.validation import (
     COORD_MAX,
     ETA_MAX,
@@ -81,34 +81,53 @@ def check_obstacles(
     for o in obstacles:
         if o.shape.dim != dim or o.shape.semi_axes.shape != (dim,):
             raise GeneratorError(f"obstacle {o.id!r}: has dimension {o.shape.dim}, the space has {dim}")
-    # the ranges of all at once; check_ranges names the field of the first one out of them
-    c = np.array([o.shape.center for o in obstacles])
-    a = np.array([o.shape.semi_axes for o in obstacles])
-    m = np.array([o.shape.exponent for o in obstacles])
-    ok = (np.abs(c) <= COORD_MAX).all(1) & ((a >= SEMI_AXIS_MIN) & (a <= SEMI_AXIS_MAX)).all(1)
-    ok &= (m >= EXPONENT_MIN) & (m <= EXPONENT_MAX)
-    for k in np.flatnonzero(~ok)[:1]:
-        try:
-            check_ranges(obstacles[k].shape, f"obstacle {obstacles[k].id!r}")
-        except ShapeError as exc:
-            raise GeneratorError(str(exc)) from exc
-    check_outside(obstacles, points)
+    _check(obstacles, ObstacleArrays.stack(obstacles, dim), points, ranges=True)
 
 
 def check_outside(obstacles: Sequence[Obstacle], points: Sequence[tuple[str, NDArray[np.float64]]]) -> None:
     """GeneratorError naming the first obstacle that contains a named point or has it on its
-    surface (level <= 1 + 1e-9), in one vectorised pass."""
-    if not obstacles:
+    surface (level <= 1 + 1e-9)."""
+    if obstacles:
+        _check(obstacles, ObstacleArrays.stack(obstacles, obstacles[0].shape.dim), points, ranges=False)
+
+
+def _check(
+    obstacles: Sequence[Obstacle],
+    arr: ObstacleArrays,
+    points: Sequence[tuple[str, NDArray[np.float64]]],
+    ranges: bool,
+) -> None:
+    """One compiled pass (~20 us with the stacking, where the numpy one cost ~100 us for a few
+    obstacles: live perception checks the moved obstacles of every set, 100 sets/s): the ranges
+    first (check_ranges names the field of the first one out of them), then the points."""
+    dim = arr.center.shape[1]
+    if not points:
+        pts = np.empty((0, dim))
+    else:
+        for what, p in points:
+            if np.shape(p) != (dim,):
+                raise GeneratorError(f"{what}: has shape {np.shape(p)}, the obstacles are {dim}-D")
+        pts = np.array([p for _, p in points], dtype=float)
+    lo, hi = (SEMI_AXIS_MIN, SEMI_AXIS_MAX) if ranges else (-np.inf, np.inf)
+    k, j, level = first_violation(
+        arr.center, arr.semi_axes, arr.rotation, arr.exponent, pts,
+        COORD_MAX if ranges else np.inf, lo, hi, EXPONENT_MIN if ranges else -np.inf,
+        EXPONENT_MAX if ranges else np.inf, 1.0 + 1e-9,
+    )  # fmt: skip
+    if k < 0:
         return
-    lv = levels([o.shape for o in obstacles], np.stack([p for _, p in points]))
-    bad = np.argwhere(~(lv > 1.0 + 1e-9))
-    if len(bad):
-        k, j = bad[0]
-        what, point = points[j]
-        raise GeneratorError(
-            f"{what} {np.round(point, 4).tolist()} is inside or on obstacle {obstacles[k].id!r} "
-            f"(level {lv[k, j]:.4f} <= 1)"
-        )
+    if j < 0:
+        try:
+            check_ranges(obstacles[k].shape, f"obstacle {obstacles[k].id!r}")
+        except ShapeError as exc:
+            raise GeneratorError(str(exc)) from exc
+        _check(obstacles, arr, points, ranges=False)  # (check_ranges is the authority on ranges)
+        return
+    what, point = points[j]
+    raise GeneratorError(
+        f"{what} {np.round(point, 4).tolist()} is inside or on obstacle {obstacles[k].id!r} "
+        f"(level {level:.4f} <= 1)"
+    )
 
 
 @dataclass(frozen=True)
@@ -184,13 +203,34 @@ def geometry(obs: ObstacleArrays, p: ArrayLike) -> Geometry:
     return Geometry(h=h, distance=d, f=f, gap=d - f * d, normal=normal, offset=offset)
 
 
+def gaps(obs: ObstacleArrays, p: ArrayLike, idx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The gaps of :func:`geometry` of point p (n,) for obstacles ``idx`` only, compiled (~2 us
+    where :func:`geometry` of the few re-activated obstacles costs ~50 us with its copies)."""
+    out = np.empty(len(idx))
+    gaps_at(np.asarray(p, dtype=float), obs.center, obs.semi_axes, obs.rotation, obs.exponent, idx, out)
+    return out
+
+
 def point_levels(obs: ObstacleArrays, p: ArrayLike) -> NDArray[np.float64]:
     """The level h^(1/2m) of point p (n,) in every obstacle (K,): 1 on a surface, < 1 inside. The
-    compiled pass of :func:`motion.kernels.levels_at` (~5 us for 64 obstacles against ~50 us for
+    compiled pass of :func:`motion.point_kernels.levels_at` (~5 us for 64 obstacles against ~50 us for
     :func:`geometry`, which also gives the normals)."""
     out = np.empty(len(obs.exponent))
     levels_at(np.asarray(p, dtype=float), obs.center, obs.semi_axes, obs.rotation, obs.exponent, out)
     return out
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the point kernels with the argument types of live use:
+    a generator built without obstacles never calls them, and the first obstacle set would then
+    compile them while the 1 kHz loop waits for the GIL (measured: a 46 ms stall in a CI run)."""
+    obstacles = [Obstacle("warm-up", Superellipsoid(np.zeros(3), np.full(3, 0.1), 2.0))]
+    point = np.ones(3)
+    check_obstacles(obstacles, 3, (("point", point),))
+    check_outside(obstacles, (("point", point),))
+    arr = ObstacleArrays.stack(obstacles, 3)
+    gaps(arr, point, np.zeros(1, dtype=np.int64))
+    point_levels(arr, point)
 
 
 @dataclass(frozen=True)

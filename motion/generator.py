@@ -38,7 +38,7 @@ from motion.avoidance import (
     ObstacleArrays,
     check_obstacles,
     check_outside,
-    geometry,
+    gaps,
     point_levels,
     transformed_error,
 )
@@ -402,9 +402,7 @@ class Generator:
         """(Re-)activate obstacles idx with p0 = current position and the current target."""
         gain_scale, eta_scale = self._gain_scale, self._eta_scale
         if len(idx):
-            some = self._arr if len(idx) == len(self._obstacles) else self._arr.take(idx)
-            gap0 = geometry(some, self._p).gap
-            gap_t = geometry(some, self._target).gap
+            gap0, gap_t = gaps(self._arr, self._p, idx), gaps(self._arr, self._target, idx)
             self._gap_target[idx] = gap_t
             self._rho[idx] = np.maximum(gap0, gap_t) + self._arr.eta[idx] * eta_scale
             self._gain[idx] = self._arr.gain[idx] * gain_scale

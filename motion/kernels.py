@@ -85,7 +85,7 @@ def config(
 
 
 @njit(cache=True, inline="always")
-def _powers(s, m2):
+def powers(s, m2):
     """(|s|^(2m), sign(s) |s|^(2m-1)) with fast paths for the common integer exponents."""
     a = abs(s)
     if m2 == 2.0:
@@ -121,7 +121,7 @@ def evaluate(p, C, A, R, par, geo, offset, normal):
             for k in range(n):
                 acc += R[i, k, j] * offset[i, k]
             sj = acc / A[i, j]
-            hj, gj = _powers(sj, m2)
+            hj, gj = powers(sj, m2)
             h += hj
             s[j] = gj / A[i, j]
         for k in range(n):
@@ -411,19 +411,3 @@ def signal_at(p, C, A, R, par, u):
     ok = evaluate(p, C, A, R, par, geo, offset, normal)
     _signal(u, par, geo, offset, normal)
     return ok
-
-
-@njit(cache=True)
-def levels_at(p, C, A, R, m, out):
-    """out[k] = level L_k(p) = h_k^(1/2m_k) of point p (n,) for each obstacle (C, A, R, m as in the
-    module docstring; ``m`` (K,) exponents): the monitor's measure, ~1 us for 64 obstacles."""
-    K, n = C.shape
-    for k in range(K):
-        m2 = 2.0 * m[k]
-        h = 0.0
-        for j in range(n):
-            s = 0.0
-            for i in range(n):
-                s += (p[i] - C[k, i]) * R[k, i, j]
-            h += _powers(s / A[k, j], m2)[0]
-        out[k] = h ** (1.0 / m2)

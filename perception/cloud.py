@@ -12,12 +12,29 @@ image-sized arrays (megabytes each) that glibc by default returns to the system 
 maps afresh on the next frame, so every frame pays a page fault per 4 kB page it writes; on a
 virtual machine that was most of the cost of the pixel kernels (a 3.7 MB array: 2.4 ms of
 faults against 0.1 ms of work).
+
+**Threads.** The classification (perception.workspace) runs its rows on every numba thread
+(``prange``): each row reads its inputs and writes only its own output row, so the result does
+not depend on the thread count, bit for bit. The count is numba's: ``NUMBA_NUM_THREADS``
+(default: every core), or :func:`numba.set_num_threads` per calling thread; 1 runs it serially.
+Measured at 1280x720 on the 2-core machine (kernel alone): 4.3 ms serial, 2.3 ms on two threads
+with the second core free, no gain when another process holds it. The other per-pixel passes
+stay serial: as numba parallel kernels (validity, points, class counts, the row-block
+labelling, the footprint split, RANSAC scores) they were slower even with a free core (a
+parallel launch costs 60-80 us on ``workqueue``, the outlined loops lose optimisations: the
+footprint split 4x slower). The threading layer is numba's ``workqueue`` unless
+``NUMBA_THREADING_LAYER`` names another: it needs nothing installed, survives a fork and does not
+spin-wait (GNU OpenMP, numba's default pick here, spins: the classification ran 4x slower than
+serial on the loaded machine). It must not be entered by two threads at once, so every call of
+a parallel kernel holds :data:`PARALLEL` (a lock).
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
+import threading
 from functools import cache, lru_cache
 
 import numba
@@ -25,6 +42,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.frames import Intrinsics
+
+if "NUMBA_THREADING_LAYER" not in os.environ:  # see the module docstring (Threads)
+    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]  # (set at run time)
+PARALLEL = threading.Lock()  # held around every parallel kernel's call (workqueue: one caller at a time)
 
 
 @cache
@@ -66,9 +87,24 @@ def grid_depth(depth: NDArray[np.floating], stride: int = 1) -> NDArray[np.float
     return np.ascontiguousarray(d, dtype=np.float32)
 
 
+@numba.njit(cache=True, nogil=True)
+def _valid_mask(z: NDArray[np.float32], lo: np.float32, hi: np.float32) -> NDArray[np.bool_]:
+    out = np.empty(z.shape, dtype=np.bool_)
+    zf, of = z.reshape(-1), out.reshape(-1)
+    for p in range(len(zf)):
+        of[p] = (zf[p] >= lo) & (zf[p] <= hi)
+    return out
+
+
 def valid_mask(z: NDArray[np.float32], min_depth: float, max_depth: float) -> NDArray[np.bool_]:
-    """Pixels with a reading in ``[min_depth, max_depth]`` metres (0 and NaN are invalid)."""
-    return (z >= np.float32(min_depth)) & (z <= np.float32(max_depth))
+    """Pixels with a reading in ``[min_depth, max_depth]`` metres (0 and NaN are invalid); one
+    compiled pass for a C-contiguous float32 grid (numpy's two comparisons and their ``&`` make
+    three image-sized passes)."""
+    lo, hi = np.float32(min_depth), np.float32(max_depth)
+    if z.dtype == np.float32 and z.flags.c_contiguous:
+        mask: NDArray[np.bool_] = _valid_mask(z, lo, hi)
+        return mask
+    return (z >= lo) & (z <= hi)
 
 
 def backproject(z: NDArray[np.float32], intr: Intrinsics, stride: int = 1) -> NDArray[np.float32]:
@@ -110,17 +146,21 @@ def _flat_points(
     t: NDArray[np.float64],
 ) -> NDArray[np.float32]:
     w = z.shape[1]
-    inv_w = 1.0 / w
+    zf = z.reshape(-1)
     out = np.empty((len(flat), 3), dtype=np.float32)
+    # the matrix in scalars: read once, not per point (a third faster)
+    r00, r01, r02, r10, r11, r12 = R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2]
+    r20, r21, r22, t0, t1, t2 = R[2, 0], R[2, 1], R[2, 2], t[0], t[1], t[2]
     for k in range(len(flat)):
         p = flat[k]
-        i = int((p + 0.5) * inv_w)  # p // w without an integer division (exact for p < 2^40)
+        i = p // w  # (measured: faster here than a float reciprocal, the loads dominate)
         j = p - i * w
-        d = np.float64(z[i, j])
+        d = np.float64(zf[p])
         x = d * fu[j]
         y = d * fv[i]
-        for r in range(3):
-            out[k, r] = R[r, 0] * x + R[r, 1] * y + R[r, 2] * d + t[r]
+        out[k, 0] = r00 * x + r01 * y + r02 * d + t0
+        out[k, 1] = r10 * x + r11 * y + r12 * d + t1
+        out[k, 2] = r20 * x + r21 * y + r22 * d + t2
     return out
 
 

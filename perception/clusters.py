@@ -5,19 +5,21 @@ stage 3). The state the stages of :mod:`perception.perceive` share is :class:`Fr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid
 from perception.cloud import flat_points, rays
+from perception.fit_kernels import near_centres
 from perception.footprint import split_components
 from perception.frames import Intrinsics
 from perception.geometry import in_convex_hull, invert
 from perception.grow import grow, move_components, nearest_component, stats
 from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
-from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
+from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT, Labelled
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,9 @@ class FrameState:
     T_base_camera: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
     T_camera_fit: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))  # fit frame, z up
     pose_source: str = "given"
+    # the CANDIDATE components found by the classification's own pass (perception.workspace.
+    # classify_segments), or None (labelled by components); consumed by components
+    labelled: Labelled | None = None
 
     @property
     def area(self) -> int:
@@ -77,10 +82,14 @@ def components(
     of fewer than ``min_pixels`` pixels spanning at most ``noise_extent`` that touch nothing
     larger): its point count and largest span."""
     scfg = opts.segment
-    first = segment(codes == CANDIDATE, f.z, scfg)
+    pre, f.labelled = f.labelled, None  # its labels are grown in place: used once
+    first = segment(codes == CANDIDATE, f.z, scfg) if pre is None else pre.segments
+    listed = None if pre is None else (pre.grazing, pre.band)
     # the band pixels no object took become SUPPORT (exempt)
     small = small_labels(f, first, opts)
-    segs, left, left_at = grow(first, small, codes, CANDIDATE, GRAZING, BAND, SUPPORT, f.z)
+    segs, left, left_at = grow(
+        first, small, codes, GRAZING, BAND, SUPPORT, f.z, listed=listed, label_code=CANDIDATE
+    )
     rest = segment(left, f.z, scfg, left_at)
     segs, rest = attach_noise(f, codes, segs, rest, opts)
     clusters, n_noise, span = groups(f, codes, segs, opts)
@@ -148,7 +157,10 @@ def groups(
     min_pixels = max(3, int(scfg.min_pixels / f.area))
     counts = segs.counts[1:]
     few = np.flatnonzero((counts > 0) & (counts < min_pixels))  # only these can be noise
-    lo, hi, _ = stats(pts_all, segs.starts[1:-1][few], segs.starts[2:][few])
+    # every component's box and centroid in one pass: the noise test's spans, the footprint
+    # split's boxes, and the clusters that are whole components (most) need no other
+    known = (segs.starts[1:-1], segs.starts[2:], *stats(pts_all, segs.starts[1:-1], segs.starts[2:]))
+    lo, hi = known[2][few], known[3][few]
     span = np.zeros(len(counts))
     span[few] = np.linalg.norm(hi - lo, axis=1)
     noise = np.zeros(len(counts), dtype=bool)
@@ -169,10 +181,12 @@ def groups(
         segs.starts[big + 1],
         scfg.footprint_cell,
         min_pixels,
+        known[2][big - 1],
+        known[3][big - 1],
     )
     ends = segs.starts[2:][kept]
     starts = np.union1d(segs.starts[1:-1][kept], cuts) if len(cuts) else segs.starts[1:-1][kept]
-    return parts(f, order, pts_all, starts, ends, opts), n_noise, noise_span
+    return parts(f, order, pts_all, starts, ends, opts, known), n_noise, noise_span
 
 
 def parts(
@@ -182,17 +196,29 @@ def parts(
     starts: NDArray[np.intp],
     ends: NDArray[np.intp],
     opts: ClusterOptions,
+    known: tuple[NDArray[Any], ...] | None = None,
 ) -> list[Cluster]:
     """The clusters ``order[a:b]`` (pixels) with points ``pts[a:b]`` (fit frame), ``a`` in ``starts``
     (increasing), each ending at the next start or at the end of its component (``ends``): its
     centroid, box and whether it stands on the support computed for all at once; one of fewer
     than ``small_points`` points is boxed (its box contains its points: no search is worth its
-    cost there), down to the support when it stands on it lower than ``rest_height``."""
+    cost there), down to the support when it stands on it lower than ``rest_height``.
+    ``known``: the groups' starts, stops, lowest and highest points and centroids
+    (:func:`perception.grow.stats`) computed before any group was reordered: reused for the
+    clusters that are one of those groups whole."""
     if len(starts) == 0:
         return []
     stops = np.minimum(np.r_[starts[1:], np.iinfo(np.intp).max], ends[np.searchsorted(ends, starts, "right")])
     sizes = stops - starts
-    lo, hi, mids = stats(pts, starts, stops)
+    lo, hi, mids = np.zeros((3, len(starts), 3))
+    todo = np.ones(len(starts), dtype=bool)
+    if known is not None and len(known[0]):  # a whole group keeps its order: the same figures
+        at = np.minimum(np.searchsorted(known[0], starts), len(known[0]) - 1)
+        todo = (known[0][at] != starts) | (known[1][at] != stops)
+        whole = at[~todo]
+        lo[~todo], hi[~todo], mids[~todo] = known[2][whole], known[3][whole], known[4][whole]
+    if todo.any():
+        lo[todo], hi[todo], mids[todo] = stats(pts, starts[todo], stops[todo])
     standing = standing_parts(f, pts, starts, sizes, mids, lo[:, 2], opts.segment)
     out = []
     for k in range(len(starts)):
@@ -260,10 +286,7 @@ def cover_noise(
     # distance matrix finds the few (point, shape) pairs worth the exact test
     centres = np.array([sh.center for _, sh in shapes]).reshape(-1, 3)
     reach = (np.array([sh.semi_axes for _, sh in shapes]).reshape(-1, 3) ** 2).sum(axis=1) * 1.001
-    d2 = np.zeros((len(base), len(shapes)))
-    for j in range(3):
-        d2 += (base[:, j, None] - centres[None, :, j]) ** 2
-    near_any = d2 <= reach
+    near_any = near_centres(base, centres, reach)  # (points, shapes), compiled: no (n, s) temporaries
     for s_idx in np.flatnonzero(near_any.any(axis=0)).tolist():
         k, shape = shapes[s_idx]
         near = np.flatnonzero(near_any[:, s_idx] & (owner < 0))

@@ -27,7 +27,7 @@ def _box(lo: NDArray[np.float64], hi: NDArray[np.float64], i: int, floor: float)
 
 
 @numba.njit(cache=True, nogil=True)  # long: the cut search over axes and positions in one compiled pass
-def _best_cut(
+def cut_kernel(
     local: NDArray[np.float64],
     orders: NDArray[np.intp],
     min_count: int,
@@ -38,7 +38,7 @@ def _best_cut(
     gain3: float,
     ratio3: float,
 ) -> tuple[float, int, float, float, int]:
-    """Kernel of :func:`best_cut`: (volume, axis, first threshold, second threshold, thresholds).
+    """Kernel of :func:`best_cut` (callable from compiled code: perception.cut_tree): (volume, axis, first threshold, second threshold, thresholds).
     ``orders`` (3, n): the points' order along each axis (any order among equal coordinates gives
     the same result: a cut never separates equal coordinates)."""
     n = local.shape[0]
@@ -47,39 +47,42 @@ def _best_cut(
         return best, best_ax, best_t, 0.0, 0
     b3, b3_ax, b3_t1, b3_t2 = np.inf, -1, 0.0, 0.0
     s = np.empty((n, 3))
-    lo = np.empty((n, 3))
-    hi = np.empty((n, 3))
-    rlo = np.empty((n, 3))
-    rhi = np.empty((n, 3))
-    left = np.empty(n)
+    left = np.empty(n)  # box volume of s[: i + 1]
+    right = np.empty(n)  # box volume of s[i:]
     whole = 0.0
     for ax in range(3):
         order = orders[ax]
         for i in range(n):
             for d in range(3):
                 s[i, d] = local[order[i], d]
-        for d in range(3):  # prefix and suffix extents: the boxes of s[: i + 1] and s[i:]
-            lo[0, d] = hi[0, d] = s[0, d]
-            rlo[n - 1, d] = rhi[n - 1, d] = s[n - 1, d]
-        for i in range(1, n):
-            for d in range(3):
-                lo[i, d] = min(lo[i - 1, d], s[i, d])
-                hi[i, d] = max(hi[i - 1, d], s[i, d])
-                j = n - 1 - i
-                rlo[j, d] = min(rlo[j + 1, d], s[j, d])
-                rhi[j, d] = max(rhi[j + 1, d], s[j, d])
-        whole = _box(lo, hi, n - 1, floor)
+        # prefix and suffix extents, running (as _box of their rows: the same products)
+        x0 = x1 = s[0, 0]
+        y0 = y1 = s[0, 1]
+        z0 = z1 = s[0, 2]
+        for i in range(n):
+            x0, x1 = min(x0, s[i, 0]), max(x1, s[i, 0])
+            y0, y1 = min(y0, s[i, 1]), max(y1, s[i, 1])
+            z0, z1 = min(z0, s[i, 2]), max(z1, s[i, 2])
+            left[i] = max(x1 - x0, floor) * max(y1 - y0, floor) * max(z1 - z0, floor)
+        x0 = x1 = s[n - 1, 0]
+        y0 = y1 = s[n - 1, 1]
+        z0 = z1 = s[n - 1, 2]
+        for i in range(n - 1, -1, -1):
+            x0, x1 = min(x0, s[i, 0]), max(x1, s[i, 0])
+            y0, y1 = min(y0, s[i, 1]), max(y1, s[i, 1])
+            z0, z1 = min(z0, s[i, 2]), max(z1, s[i, 2])
+            right[i] = max(x1 - x0, floor) * max(y1 - y0, floor) * max(z1 - z0, floor)
+        whole = left[n - 1]
         a0, a1 = s[0, ax], s[n - 1, ax]
         # two pieces: the left holds s[: i + 1]; each side needs enough points and extent
         for i in range(n - 1):
-            left[i] = _box(lo, hi, i, floor)
             if i < min_count - 1 or i >= n - min_count:
                 continue
             if not (
                 s[i, ax] < s[i + 1, ax] and s[i, ax] - a0 >= min_extent and a1 - s[i + 1, ax] >= min_extent
             ):
                 continue
-            total = left[i] + _box(rlo, rhi, i + 1, floor)
+            total = left[i] + right[i + 1]
             if total < best:
                 best, best_ax, best_t = total, ax, 0.5 * (s[i, ax] + s[i + 1, ax])
         if ax != 2 or bins < 3 or n < 3 * min_count or best < split_ratio * whole:
@@ -134,7 +137,7 @@ def _best_cut(
                     or a1 - s[cj, ax] < min_extent
                 ):
                     continue
-                total = left[ci - 1] + _box(mlo, mhi, 0, floor) + _box(rlo, rhi, cj, floor)
+                total = left[ci - 1] + _box(mlo, mhi, 0, floor) + right[cj]
                 if total < b3:
                     b3, b3_ax = total, ax
                     b3_t1 = 0.5 * (s[ci - 1, ax] + s[ci, ax])
@@ -167,7 +170,7 @@ def best_cut(
     local = np.ascontiguousarray(local, dtype=np.float64)
     if orders is None:
         orders = np.argsort(local.T, axis=1)  # numpy's SIMD sort beats numba's several times
-    v, ax, t1, t2, k = _best_cut(
+    v, ax, t1, t2, k = cut_kernel(
         local,
         orders,
         int(min_count),

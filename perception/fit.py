@@ -43,6 +43,12 @@ Splitting (non-convex objects: a lamp, an L-shape, two touching objects): greedy
 ``split_ratio`` of the part's box, up to ``max_parts``; the search runs on a subsample (the core
 points, the columns and their copy shifted behind the object), then every point is routed down
 the cuts. Every observed point is thus in one part or one of its tails: containment holds.
+
+Speed: an object's fit is a handful of compiled calls (:mod:`perception.fit_kernels`: set-up,
+search sample, every part's fill, every part's shape; :mod:`perception.cut_tree`: the tree grown,
+every point routed) with the two visibility tests (carving) between them, the same arithmetic as
+the step-by-step Python it replaced (kept for the tails and as the tests' reference), so the
+shapes are bit for bit the same. With ``tails`` the parts are shaped one by one in Python.
 """
 
 from __future__ import annotations
@@ -50,35 +56,20 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid
+from perception.cut_tree import split_and_route
 from perception.cuts import best_cut
 from perception.errors import ConfigError, PerceptionError
+from perception.fit_kernels import fit_leaves, prepare, reflections, search_frame
 from perception.geometry import polygon_min_area_yaw, rot_z
-from perception.hidden import (
-    Visibility,
-    all_finite,
-    arrange,
-    back_copy,
-    carve,
-    columns,
-    draw,
-    reflect,
-    sample_rows,
-    unit_view,
-)
+from perception.hidden import Visibility, all_finite, unit_view
 from perception.hulls import hull_vertices, hulls_and_footprint
-from perception.scaling import (
-    best_shape,
-    levels,
-    mean_level,
-    part_levels,
-    volume_factors,
-)
-from perception.tree import Splitting, grow_tree, route
+from perception.scaling import best_shape, levels, mean_level, part_levels, volume_factors
 
 __all__ = [
     "FitConfig",
@@ -86,6 +77,7 @@ __all__ = [
     "ObjectFit",
     "Visibility",
     "best_cut",
+    "box_shapes",
     "fit_box",
     "fit_object",
     "fit_part",
@@ -98,6 +90,7 @@ TAIL_POINTS = 256  # a tail of at most this many points is fitted to them direct
 INSIDE = 1.0 / (1.0 + 1e-6)  # a loose point with a level below this / (1 + margin) is inside its part
 UNEXPLAINED = 1.25  # a column point beyond this level of the reflected part's shape is unexplained ...
 UNEXPLAINED_POINTS = 2  # ... and more than this many of them join the part's fill
+HULL_CELL = 0.001  # m: column width of the containment hulls (perception.hulls' default)
 
 
 @dataclass(frozen=True)
@@ -273,6 +266,26 @@ def _fit_leaf(
     return [(grown, len(ids), nv, scale * grow, vol * grow**3, _probe(ids))]
 
 
+@lru_cache(maxsize=16)
+def _exponents(
+    exponents: tuple[float, ...],
+) -> tuple[tuple[float, ...], NDArray[np.float64], NDArray[np.float64]]:
+    """The candidate exponents as floats, as an array, and their volume factors (once per config)."""
+    exps = tuple(float(m) for m in exponents)
+    return exps, np.asarray(exps), volume_factors(exps)
+
+
+def _refuse(obs: NDArray[np.floating], more: NDArray[np.floating]) -> None:
+    """Raise for the first of the arrays that is not a finite (k, 3) one (the shapes are built
+    unchecked)."""
+    for a in (obs, more):
+        if a.ndim != 2 or a.shape[1] != 3 or not all_finite(a):
+            raise PerceptionError(
+                f"fit_object: points must be a finite (k, 3) array, got shape {a.shape}"
+                + ("" if a.ndim != 2 or a.shape[1] != 3 else " with non-finite values")
+            )
+
+
 def _empty(t0: float) -> ObjectFit:
     return ObjectFit(
         [],
@@ -307,16 +320,12 @@ def fit_object(
     if obs.dtype not in (np.float32, np.float64):
         obs = obs.astype(np.float64)
     more = np.empty((0, 3), dtype=obs.dtype) if loose is None else np.asarray(loose, dtype=obs.dtype)
-    for a in (obs, more):  # the shapes are built unchecked
-        if a.ndim != 2 or a.shape[1] != 3 or not all_finite(a):
-            raise PerceptionError(
-                f"fit_object: points must be a finite (k, 3) array, got shape {a.shape}"
-                + ("" if a.ndim != 2 or a.shape[1] != 3 else " with non-finite values")
-            )
+    if any(a.ndim != 2 or a.shape[1] != 3 for a in (obs, more)):
+        _refuse(obs, more)  # (finiteness: checked by the set-up kernel)
     mask = np.ones(len(obs), dtype=np.bool_) if core is None else np.asarray(core, dtype=np.bool_)
     if mask.shape != (len(obs),):
         raise PerceptionError(f"fit_object: core must be a ({len(obs)},) mask, got shape {mask.shape}")
-    if not mask.any():
+    if core is not None and not mask.any() or not len(obs):
         mask = np.ones(len(obs), dtype=np.bool_)  # nothing but loose points: they shape the fit
         if not len(obs):
             obs, more = more, obs
@@ -328,78 +337,91 @@ def fit_object(
     levels = config.column_levels if config.extend_to_table else 0
     # one array: the core points, the loose ones, room for the columns; the observed points keep
     # their precision (float32 from the depth image: the kernels read them exactly into float64),
-    # the virtual ones, helpers only, are rounded to it
-    allp, n_core, n_obs, zlow = arrange(obs, mask, more, config.virtual_samples * levels)
-    seed = draw(np.arange(n_core), config.virtual_samples, config.seed)
-    cols = columns(allp[:n_core], seed, config.rest_height, levels) if levels else np.empty((0, 3))
-    back = (
-        back_copy(allp[:n_core], seed, cols, view, config.hidden_max)
-        if config.hidden_depth
-        else np.empty((0, 3))
-    )
-    if free is not None and len(cols) + len(back):  # carved, in one visibility test (per point)
-        kept = ~free(np.concatenate([cols, back]))
-        cols, back = cols[kept[: len(cols)]], back[kept[len(cols) :]]
-    allp[n_obs : n_obs + len(cols)] = cols
-    allp = allp[: n_obs + len(cols)]
+    # the virtual ones, helpers only, are rounded to it (perception.fit_kernels: few compiled calls)
+    ok, allp, n_core, n_obs, zlow, seed, both, n_cols = prepare(
+        obs, mask, more, config.virtual_samples, levels, config.seed, config.rest_height,
+        config.hidden_depth, view, config.hidden_max,
+    )  # fmt: skip
+    if not ok:
+        _refuse(obs, more)
+    # the columns and the copy behind carved, in one visibility test (per point)
+    kept = ~free(both) if free is not None and len(both) else np.ones(len(both), dtype=np.bool_)
     # the cut search's sample: of the core points, the columns and their copy behind (the object
     # about as solid as the fill will make it, its shape kept)
-    n_shaping = n_core + len(cols) + len(back)
-    pick = draw(np.arange(n_shaping), config.search_points, config.seed + 1)
-    rows = np.where(pick < n_core, pick, pick + (n_obs - n_core))  # of [allp, back]: not concatenated
-    search = sample_rows(allp, back.astype(allp.dtype), rows)  # back rounded to the points' precision
-    min_count = max(8, int(config.min_part_fraction * len(search)))
-    split = Splitting(
-        min_count, config.max_parts, 2.0 * config.min_semi_axis, config.min_part_extent, config.split_ratio
+    allp, local, yaw = search_frame(
+        allp, n_core, n_obs, both, n_cols, kept, config.search_points, config.seed + 1
     )
-    root = grow_tree(search, split)
-    routed = route(root, allp)
+    min_count = max(8, int(config.min_part_fraction * len(local)))
+    grouped, bounds, root_box = split_and_route(
+        local, yaw, allp, min_count, config.max_parts, 2.0 * config.min_semi_axis,
+        config.min_part_extent, config.split_ratio,
+    )  # fmt: skip
+    n_leaves = len(bounds) - 1
+    # a piece is flipped onto the table only if it holds the object's bottom (not a piece cut above)
+    piece_rest = zlow + PIECE_BOTTOM if zlow < config.rest_height else -1.0
+    fills, fb = np.empty((0, 3)), np.zeros(n_leaves + 1, dtype=np.intp)
+    if mirrored:  # every part's reflection (the whole object's if not split), carved in one test
+        fills, fb = reflections(
+            allp, n_core, n_obs, grouped, bounds, seed, config.virtual_samples, config.seed + 2,
+            config.rest_height, piece_rest, config.extend_to_table, view, config.hidden_max,
+        )  # fmt: skip
+    kept = ~free(fills) if free is not None and len(fills) else np.ones(len(fills), dtype=np.bool_)
     parts: list[FittedPart] = []
     n_support = n_virtual = 0
     volume = 0.0
-    budget = config.max_parts - len(routed) if config.tails else 0  # parts left for the tails
-    # a piece is flipped onto the table only if it holds the object's bottom (not a piece cut above)
-    piece_rest = zlow + PIECE_BOTTOM if zlow < config.rest_height else -1.0
-    # the whole object's reflection, the fill of an object that is not split: made only then (it
-    # reads observed rows only, which the columns written into allp above do not touch)
-    whole = np.empty((0, 3))
-    if root.children is None and mirrored:
-        ids_all = np.arange(n_obs)
-        virt = reflect(
-            allp, ids_all, seed, config.rest_height, config.extend_to_table, view, config.hidden_max
-        )
-        whole = carve(virt, free)
-    for k, (node, every) in enumerate(routed):
-        n_own = int(np.searchsorted(every, n_obs))  # ids are increasing: core, loose, then columns
-        ids, col = every[:n_own], every[n_own:]
-        if len(ids) == 0:
-            continue  # only virtual points: nothing observed to protect
-        fill = whole
-        if root.children is not None:  # a piece: its own reflection
-            own = ids[: int(np.searchsorted(ids, n_core))]
-            fill = np.empty((0, 3))
-            if mirrored and len(own):
-                sample = draw(own, config.virtual_samples, config.seed + 2 + k)
-                fill = carve(
-                    reflect(allp, ids, sample, piece_rest, config.extend_to_table, view, config.hidden_max),
-                    free,
-                )
-        core_ids = ids[: int(np.searchsorted(ids, n_core))]
-        got = _fit_leaf(allp, ids, core_ids, col, fill, node.yaw, budget, config)
-        budget -= len(got) - 1
-        for j, (shape, n_points, n_verts, scale, vol, probe) in enumerate(got):
-            parts.append(FittedPart(shape, n_points, n_verts, scale, mean_level(allp, probe, shape), j > 0))
-            n_support += n_verts
-            volume += vol
-        n_virtual += len(fill)
+    if config.tails:
+        budget = config.max_parts - n_leaves  # parts left for the tails
+        for k in range(n_leaves):
+            every = grouped[bounds[k] : bounds[k + 1]]
+            n_own = int(np.searchsorted(every, n_obs))  # ids are increasing: core, loose, then columns
+            ids, col = every[:n_own], every[n_own:]
+            if len(ids) == 0:
+                continue  # only virtual points: nothing observed to protect
+            fill = fills[fb[k] : fb[k + 1]][kept[fb[k] : fb[k + 1]]]
+            core_ids = ids[: int(np.searchsorted(ids, n_core))]
+            got = _fit_leaf(allp, ids, core_ids, col, fill, yaw, budget, config)
+            budget -= len(got) - 1
+            for j, (shape, n_points, n_verts, scale, vol, probe) in enumerate(got):
+                ml = mean_level(allp, probe, shape)
+                parts.append(FittedPart(shape, n_points, n_verts, scale, ml, j > 0))
+                n_support += n_verts
+                volume += vol
+            n_virtual += len(fill)
+    else:
+        exps, exps_arr, factors = _exponents(config.exponents)
+        rows, counts = fit_leaves(
+            allp, n_obs, grouped, bounds, fills, fb, kept, yaw, config.slab, HULL_CELL, SAME_YAW,
+            config.min_semi_axis, exps_arr, factors, config.margin, UNEXPLAINED, UNEXPLAINED_POINTS,
+        )  # fmt: skip
+        for k in range(n_leaves):
+            if counts[k, 0] == 0:
+                continue  # only virtual points: nothing observed to protect
+            row = rows[k]
+            R = rot_z(float(row[0]))
+            # valid by construction (as fit_part's): the shape skips validation
+            shape = Superellipsoid.trusted(R @ row[1:4], row[4:7].copy(), exps[int(row[7])], R)
+            parts.append(FittedPart(shape, int(counts[k, 0]), int(row[10]), float(row[8]), float(row[11])))
+            n_support += int(row[10])
+            volume += float(row[9])
+            n_virtual += int(counts[k, 1])
     parts.sort(key=lambda p: (p.shape.center[2], p.shape.center[0]))
     return ObjectFit(
         parts,
         volume,
-        root.box,
+        root_box,
         (time.perf_counter() - t0) * 1000.0,
         {"virtual_points": n_virtual, "hull_vertices": n_support, "parts": len(parts)},
     )
+
+
+def box_shapes(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], config: FitConfig
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
+    """:func:`fit_box`'s shapes for boxes ``[lo, hi]`` (n, 3) at once: centres, semi-axes, m, scale."""
+    m = float(max(config.exponents))
+    half = np.maximum(0.5 * (hi - lo), config.min_semi_axis)
+    scale = 3.0 ** (1.0 / (2.0 * m)) * (1.0 + config.margin) * (1.0 + 1e-9)
+    return 0.5 * (lo + hi), half * scale, m, scale
 
 
 def fit_box(lo: NDArray[np.float64], hi: NDArray[np.float64], n_points: int, config: FitConfig) -> FittedPart:
@@ -408,8 +430,6 @@ def fit_box(lo: NDArray[np.float64], hi: NDArray[np.float64], n_points: int, con
     corners have level ``3^(1/(2m))`` in the unscaled shape, so after scaling every corner, hence
     (level is convex) the whole box and every point in it, has level <= 1 / (1 + margin). No
     search, no hull: for the many small components a real frame has (speckle, far clutter)."""
-    m = float(max(config.exponents))
-    half = np.maximum(0.5 * (np.asarray(hi, float) - np.asarray(lo, float)), config.min_semi_axis)
-    scale = 3.0 ** (1.0 / (2.0 * m)) * (1.0 + config.margin) * (1.0 + 1e-9)
-    shape = Superellipsoid.trusted(0.5 * (np.asarray(lo, float) + hi), half * scale, m, np.eye(3))
+    centre, axes, m, scale = box_shapes(np.asarray(lo, float)[None], np.asarray(hi, float)[None], config)
+    shape = Superellipsoid.trusted(centre[0], axes[0], m, np.eye(3))
     return FittedPart(shape, int(n_points), 8, scale, 1.0 / scale)

@@ -16,6 +16,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from perception.grow import stats
+
 CELL_POINTS = 3  # points that make a table cell part of a footprint (split_footprint)
 
 
@@ -23,37 +25,37 @@ CELL_POINTS = 3  # points that make a table cell part of a footprint (split_foot
 def _footprint(
     pts: NDArray[np.floating],
     start: int,
-    core: NDArray[np.bool_],
+    n: int,
+    codes: NDArray[np.uint8],
+    order: NDArray[np.intp],
+    core_code: int,
+    box: NDArray[np.floating],
     cell: float,
     need: int,
     min_points: int,
     max_cells: int,
 ) -> NDArray[np.int32]:
-    """Kernel of :func:`split_footprint` for the points ``pts[start:start + len(core)]`` (>= 2
-    columns; the whole array is passed, not a slice: numba reads a sliced one several times slower)."""
-    n = len(core)
+    """Kernel of :func:`split_footprint` for the points ``pts[start:start + n]`` (>= 2 columns;
+    the whole array is passed, not a slice: numba reads a sliced one several times slower); point
+    ``k`` is core when ``codes[order[start + k]]`` is ``core_code`` (read where it is counted:
+    no array of the flags). ``box``: their lowest and highest x, y (4,), in their own dtype (the
+    cells are computed as from the points' own minimum: the same rounding)."""
     lab = np.zeros(n, dtype=np.int32)
     if n == 0:
         return lab
-    x0, y0 = pts[start, 0], pts[start, 1]
-    for k in range(n):
-        x0, y0 = min(x0, pts[start + k, 0]), min(y0, pts[start + k, 1])
-    flat = np.empty(n, dtype=np.int64)
-    nx = ny = 0
+    x0, y0, x1, y1 = box[0], box[1], box[2], box[3]
     inv = 1.0 / cell
-    for k in range(n):
-        ci = int((pts[start + k, 0] - x0) * inv)  # >= 0: truncation is the floor
-        cj = int((pts[start + k, 1] - y0) * inv)
-        flat[k] = ci
-        lab[k] = cj
-        nx, ny = max(nx, ci + 1), max(ny, cj + 1)
+    nx = int((x1 - x0) * inv) + 1  # >= 0: truncation is the floor
+    ny = int((y1 - y0) * inv) + 1
     if nx * ny > max_cells:  # absurdly spread (noise): leave it whole
-        return np.zeros(n, dtype=np.int32)
+        return lab
+    flat = np.empty(n, dtype=np.int64)
     grid = np.zeros(nx * ny, dtype=np.int32)  # core points per cell (saturating), then group ids
     for k in range(n):
-        flat[k] = flat[k] * ny + lab[k]
-        if core[k] and grid[flat[k]] < need:
-            grid[flat[k]] += 1
+        c = int((pts[start + k, 0] - x0) * inv) * ny + int((pts[start + k, 1] - y0) * inv)
+        flat[k] = c
+        if grid[c] < need and codes[order[start + k]] == core_code:
+            grid[c] += 1
     for q in range(nx * ny):
         grid[q] = -1 if grid[q] >= need else 0  # -1: occupied, not grouped yet
     n_groups = 0
@@ -126,8 +128,11 @@ def split_footprint(
     call, no temporary the size of the points beyond the labels."""
     # a cell is occupied by at least CELL_POINTS core points: a stray flying pixel in a gap is not
     # a surface (every real face projects densely: a face seen edge-on falls into a thin row of cells)
-    mask = np.ones(len(xy), dtype=np.bool_) if core is None else np.ascontiguousarray(core, dtype=np.bool_)
-    return _footprint(xy, 0, mask, float(cell), CELL_POINTS, int(min_points), 4_000_000)
+    flags = np.ones(len(xy), np.uint8) if core is None else np.ascontiguousarray(core, dtype=np.uint8)
+    ids = np.arange(len(xy), dtype=np.intp)
+    box = np.r_[xy[:, :2].min(axis=0), xy[:, :2].max(axis=0)] if len(xy) else np.zeros(4, xy.dtype)
+    args = (flags, ids, 1, box.astype(xy.dtype), float(cell), CELL_POINTS, int(min_points), 4_000_000)
+    return _footprint(xy, 0, len(xy), *args)
 
 
 @numba.njit(cache=True, nogil=True)  # long: the footprint split of every component in one call
@@ -138,6 +143,7 @@ def _split_all(
     core_code: int,
     starts: NDArray[np.intp],
     ends: NDArray[np.intp],
+    boxes: NDArray[np.float32],
     cell: float,
     min_points: int,
 ) -> NDArray[np.intp]:
@@ -146,10 +152,9 @@ def _split_all(
     n_cuts = 0
     for g in range(len(starts)):
         a, b = starts[g], ends[g]
-        core = np.empty(b - a, dtype=np.bool_)
-        for k in range(a, b):
-            core[k - a] = codes[order[k]] == core_code
-        lab = _footprint(pts, a, core, cell, CELL_POINTS, min_points, 4_000_000)
+        lab = _footprint(
+            pts, a, b - a, codes, order, core_code, boxes[g], cell, CELL_POINTS, min_points, 4_000_000
+        )
         m = lab.max() + 1
         if m <= 1:
             continue
@@ -181,12 +186,18 @@ def split_components(
     ends: NDArray[np.intp],
     cell: float,
     min_points: int,
+    lo: NDArray[np.floating] | None = None,
+    hi: NDArray[np.floating] | None = None,
 ) -> NDArray[np.intp]:
     """:func:`split_footprint` for every component ``pts[a:b]`` (table frame; ``a``, ``b`` from
     ``starts``, ``ends``; its flat pixel indices ``order[a:b]``, the core points those whose
     ``codes`` are ``core_code``), in one compiled call: a component that splits is sorted in
-    place (``pts`` and ``order``, stably by group). Returns where its groups after the first
-    start (increasing)."""
+    place (``pts`` and ``order``, stably by group). ``lo``, ``hi``: the components' lowest and
+    highest coordinates (k, >= 2) when known (:func:`perception.grow.stats`: one pass less), else
+    computed. Returns where its groups after the first start (increasing)."""
+    if lo is None or hi is None:
+        lo, hi, _ = stats(pts, np.asarray(starts, dtype=np.intp), np.asarray(ends, dtype=np.intp))
+    boxes = np.ascontiguousarray(np.c_[lo[:, :2], hi[:, :2]], dtype=pts.dtype).reshape(-1, 4)
     return _split_all(
         pts,
         order,
@@ -194,6 +205,7 @@ def split_components(
         int(core_code),
         np.ascontiguousarray(starts, dtype=np.intp),
         np.ascontiguousarray(ends, dtype=np.intp),
+        boxes,
         float(cell),
         int(min_points),
     )

@@ -7,7 +7,9 @@ component they touch, breadth-first: each step goes to an 8-neighbour within a d
 flying pixel joins the object it borders and a support-band pixel the object whose bottom rim it
 is (at most 3 pixels out, not the table's noise). The small components (noise candidates) are
 grown over too: a piece that touches a larger component is part of it, and only what is left,
-isolated, can be noise. Numba kernels, linear in the pixels.
+isolated, can be noise. Numba kernels, linear in the pixels grown over: the loose and band pixels
+come listed (perception.workspace.classify_segments) and the search tells them by their codes, so
+the image is not swept (the sweep and its image-sized scratch were most of the stage's cost).
 """
 
 from __future__ import annotations
@@ -33,17 +35,18 @@ def _stats(
         a, b = starts[g], stops[g]
         if b <= a:
             continue
-        for d in range(3):
-            lo[g, d] = np.inf
-            hi[g, d] = -np.inf
+        # scalar accumulators: the per-axis arrays in the loop cost twice as much
+        lx = ly = lz = np.inf
+        hx = hy = hz = -np.inf
+        sx = sy = sz = 0.0
         for i in range(a, b):
-            for d in range(3):
-                v = np.float64(points[i, d])
-                lo[g, d] = min(lo[g, d], v)
-                hi[g, d] = max(hi[g, d], v)
-                mid[g, d] += v
-        for d in range(3):
-            mid[g, d] /= b - a
+            x, y, z = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
+            lx, ly, lz = min(lx, x), min(ly, y), min(lz, z)
+            hx, hy, hz = max(hx, x), max(hy, y), max(hz, z)
+            sx, sy, sz = sx + x, sy + y, sz + z
+        lo[g, 0], lo[g, 1], lo[g, 2] = lx, ly, lz
+        hi[g, 0], hi[g, 1], hi[g, 2] = hx, hy, hz
+        mid[g, 0], mid[g, 1], mid[g, 2] = sx / (b - a), sy / (b - a), sz / (b - a)
     return lo, hi, mid
 
 
@@ -60,8 +63,8 @@ def stats(
 @numba.njit(cache=True, nogil=True)
 def _bfs(
     out: NDArray[np.int32],
-    state: NDArray[np.uint8],
-    want: int,
+    codes: NDArray[np.uint8],
+    want: tuple[int, int],
     depth: NDArray[np.float32],
     w: int,
     steps: int,
@@ -71,29 +74,38 @@ def _bfs(
     tail: int,
     seeds: NDArray[np.int64],
     dist: NDArray[np.uint8],
+    labelled: int,
 ) -> int:
-    """Grow the labels ``out`` (flat) breadth-first over the pixels whose ``state`` is ``want``
-    (flat; ``seeds``: their indices), each step to an 8-neighbour within the depth jump, at most
+    """Grow the labels ``out`` (flat) breadth-first over the unlabelled pixels whose ``codes``
+    (flat) are one of ``want`` (``seeds``: those of them that can start it, next to a labelled
+    pixel of code ``labelled``), each step to an 8-neighbour within the depth jump, at most
     ``steps`` steps (``dist``: zeros, scratch, saturating at 255: ``steps`` is below 255 or
     unlimited); new pixels are appended to ``queue`` from ``tail``; returns the new tail."""
     n = len(out)
     h = n // w
     start = tail
-    for p in seeds:  # pixels next to a labelled one: the first step
+    for t in range(len(seeds)):  # pixels next to a labelled one: the first step
+        p = seeds[t]
         if out[p] != 0:
             continue
-        i, j = p // w, p % w
+        i = p // w
+        j = p - i * w
+        dp = depth[p]
+        found = 0  # the first labelled 8-neighbour (raster order) within the jump
         for a in range(max(i - 1, 0), min(i + 2, h)):
+            row = a * w
             for b in range(max(j - 1, 0), min(j + 2, w)):
-                q = a * w + b
-                if (
-                    out[p] == 0
-                    and out[q] > 0
-                    and dist[q] == 0
-                    and abs(depth[p] - depth[q]) < jump_abs + jump_rel * depth[q]
-                ):
-                    out[p] = out[q]
-        if out[p] > 0:
+                q = row + b
+                if codes[q] != labelled:  # the byte first: most seeds' neighbours are bare table
+                    continue
+                lq = out[q]
+                if lq > 0 and dist[q] == 0 and abs(dp - depth[q]) < jump_abs + jump_rel * depth[q]:
+                    found = lq
+                    break
+            if found:
+                break
+        if found:
+            out[p] = found
             dist[p] = 1
             queue[tail] = p
             tail += 1
@@ -103,17 +115,19 @@ def _bfs(
         head += 1
         if dist[p] >= steps:
             continue
-        i, j = p // w, p % w
+        i = p // w
+        j = p - i * w
+        dp = depth[p]
+        thr = jump_abs + jump_rel * dp  # hoisted: the threshold is the grown pixel's
+        lp, nd = out[p], min(dist[p] + 1, 255)
         for a in range(max(i - 1, 0), min(i + 2, h)):
+            row = a * w
             for b in range(max(j - 1, 0), min(j + 2, w)):
-                q = a * w + b
-                if (
-                    state[q] == want
-                    and out[q] == 0
-                    and abs(depth[q] - depth[p]) < jump_abs + jump_rel * depth[p]
-                ):
-                    out[q] = out[p]
-                    dist[q] = min(dist[p] + 1, 255)
+                q = row + b
+                cq = codes[q]
+                if (cq == want[0] or cq == want[1]) and out[q] == 0 and abs(depth[q] - dp) < thr:
+                    out[q] = lp
+                    dist[q] = nd
                     queue[tail] = q
                     tail += 1
     return tail
@@ -126,10 +140,9 @@ def _grow(
     starts: NDArray[np.intp],
     small: NDArray[np.bool_],
     codes: NDArray[np.uint8],
-    cand_code: int,
-    loose_code: int,
-    band_code: int,
-    rest_code: int,
+    loose_list: NDArray[np.int64],
+    band_list: NDArray[np.int64],
+    codes_of: tuple[int, int, int, int],
     depth: NDArray[np.float32],
     band_steps: int,
     jump_abs: float,
@@ -142,39 +155,53 @@ def _grow(
     NDArray[np.bool_],
     NDArray[np.int64],
 ]:
-    """Kernel of :func:`grow` (long: one pass to split the pixels, two searches, a regrouping).
-    Grows ``labels`` in place (byte-sized scratch only: the image-sized arrays dominated its time)."""
+    """Kernel of :func:`grow` (long: the seeds, two searches, a regrouping). Grows ``labels`` in
+    place (byte-sized scratch only: the image-sized arrays dominated its time). ``loose_list``,
+    ``band_list``: the loose and band pixels (flat, raster order); ``codes_of``: the codes of the labelled, loose, band pixels and the code
+    the band pixels no component takes get. No sweep of the image here: the growth tells the
+    pixels it can take by their codes (a labelled pixel whose label was cleared is loose)."""
+    cand_code, loose_code, band_code, rest_code = codes_of
     h, w = labels.shape
     k = len(starts) - 2
     out = labels.reshape(-1)
     c = codes.reshape(-1)
     d = depth.reshape(-1)
     n = h * w
-    state = np.zeros(n, dtype=np.uint8)  # 1 loose, 2 band
-    loose_at = np.empty(n, dtype=np.int64)
-    band_at = np.empty(n, dtype=np.int64)
-    n_loose = n_band = 0
-    for p in range(n):  # the labels are read only where the codes say a label can be
-        cp = c[p]
-        if cp == cand_code:
-            lp = out[p]
-            if lp > 0 and small[lp - 1]:
+    n_small = 0
+    for g in range(1, k + 1):
+        if small[g - 1]:
+            n_small += starts[g + 1] - starts[g]
+    mine = np.empty(n_small, dtype=np.int64)  # the small components' pixels are loose too
+    t = 0
+    for g in range(1, k + 1):
+        if small[g - 1]:
+            for q in range(starts[g], starts[g + 1]):
+                p = order[q]
                 out[p] = 0
-                state[p] = 1
-                loose_at[n_loose] = p
-                n_loose += 1
-        elif cp == loose_code:
-            state[p] = 1
-            loose_at[n_loose] = p
-            n_loose += 1
-        elif cp == band_code:
-            state[p] = 2
-            band_at[n_band] = p
-            n_band += 1
+                mine[t] = p
+                t += 1
+    mine.sort()
+    n_loose = len(loose_list) + n_small
+    loose_at = np.empty(n_loose, dtype=np.int64)  # both lists merged: raster order, as one sweep
+    a = b = 0
+    for t in range(n_loose):
+        if b >= n_small or (a < len(loose_list) and loose_list[a] < mine[b]):
+            p = loose_list[a]
+            a += 1
+        else:
+            p = mine[b]
+            b += 1
+        loose_at[t] = p
+    band_at = band_list
+    n_band = len(band_list)
     queue = np.empty(n_loose + n_band + 1, dtype=np.int64)
     dist = np.zeros(n, dtype=np.uint8)
-    tail = _bfs(out, state, 1, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, loose_at[:n_loose], dist)
-    tail = _bfs(out, state, 2, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at[:n_band], dist)
+    loose = (loose_code, cand_code)  # a labelled pixel unlabelled above: a small component's
+    tail = _bfs(
+        out, c, loose, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, loose_at[:n_loose], dist, cand_code
+    )
+    band = (band_code, band_code)
+    tail = _bfs(out, c, band, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at, dist, cand_code)
     counts = np.zeros(k + 1, dtype=np.int64)
     for g in range(1, k + 1):
         if not small[g - 1]:
@@ -215,7 +242,6 @@ def grow(
     segs: Segments,
     small: NDArray[np.bool_],
     codes: NDArray[np.uint8],
-    label_code: int,
     loose_code: int,
     band_code: int,
     rest_code: int,
@@ -223,30 +249,35 @@ def grow(
     band_steps: int = 3,
     jump_abs: float = 0.05,
     jump_rel: float = 0.05,
+    listed: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
+    label_code: int = 4,
 ) -> tuple[Segments, NDArray[np.bool_], NDArray[np.int64]]:
     """The components that are not ``small`` (k,) grown breadth-first over the pixels connected
     to them (each step to an 8-neighbour within ``jump_abs + jump_rel * depth`` metres): the small
     components and the ``loose_code`` pixels (edge-on "flying pixels" along an object's silhouette,
     a can's side seen from above, kept out of the labelling so that they cannot glue two objects)
     without limit, then the ``band_code`` pixels (an object's bottom rim on the support) at most
-    ``band_steps`` away (``label_code``: the code of the labelled pixels, the only ones whose
-    label is read); the band pixels no component took are set to ``rest_code`` in ``codes``
-    (in the same pass: no extra sweep of the image). Returns the grown components (small ones
-    empty) and the loose pixels left over (isolated): their mask and their flat indices in raster
-    order. Linear in the pixels: one pass to seed each search, one breadth-first search.
+    ``band_steps`` away; the band pixels no component took are set to ``rest_code`` in ``codes``.
+    ``listed``: the flat indices (raster order) of the loose and the band pixels when known
+    (:func:`perception.workspace.classify_segments`), else found in ``codes``; ``label_code``:
+    the code of the labelled pixels. Returns the grown
+    components (small ones empty) and the loose pixels left over (isolated): their mask and their
+    flat indices in raster order. Linear in the pixels grown over: no sweep of the image.
     ``segs.labels`` is grown in place (it becomes the returned labels)."""
     if not 0 <= band_steps < 255:  # the kernel's step counts are bytes
         raise ConfigError(f"grow: band_steps must be 0-254, got {band_steps}")
+    if listed is None:
+        flat = codes.reshape(-1)
+        listed = (np.flatnonzero(flat == loose_code), np.flatnonzero(flat == band_code))
     out, counts, order, starts, left, left_at = _grow(
         segs.labels,
         segs.order,
         segs.starts,
         np.ascontiguousarray(small, dtype=np.bool_),
         codes,
-        int(label_code),
-        int(loose_code),
-        int(band_code),
-        int(rest_code),
+        np.ascontiguousarray(listed[0], dtype=np.int64),
+        np.ascontiguousarray(listed[1], dtype=np.int64),
+        (int(label_code), int(loose_code), int(band_code), int(rest_code)),
         depth,
         int(band_steps),
         float(jump_abs),

@@ -144,13 +144,13 @@ def reflect(
 
 
 @numba.njit(cache=True, nogil=True)
-def arrange(
+def arrange_finite(
     points: NDArray[np.floating], core: NDArray[np.bool_], loose: NDArray[np.floating], room: int
-) -> tuple[NDArray[np.floating], int, int, float]:
+) -> tuple[bool, NDArray[np.floating], int, int, float]:
     """One array for the fit: the ``core`` points of ``points`` first, then the others and
-    ``loose``, then ``room`` free rows (for the columns), in the points' own precision; returns it
-    with the counts of core and observed points and the observed points' lowest z. One pass, no
-    temporary copies."""
+    ``loose``, then ``room`` free rows (for the columns), in the points' own precision; returns
+    whether every coordinate is finite (the shapes are built unchecked), it, the counts of core
+    and observed points and the observed points' lowest z. One pass, no temporary copies."""
     n = points.shape[0]
     n_core = 0
     for i in range(n):
@@ -158,10 +158,12 @@ def arrange(
     n_obs = n + loose.shape[0]
     out = np.empty((n_obs + room, 3), dtype=points.dtype)
     zlow = np.inf
+    finite = True
     a, b = 0, n_core
     for i in range(n):  # element copies: a row slice (out[a] = points[i]) makes two views a row (~35 ns)
         r = a if core[i] else b
         out[r, 0], out[r, 1], out[r, 2] = points[i, 0], points[i, 1], points[i, 2]
+        finite &= math.isfinite(out[r, 0]) & math.isfinite(out[r, 1]) & math.isfinite(out[r, 2])
         zlow = min(zlow, np.float64(out[r, 2]))
         if core[i]:
             a += 1
@@ -169,8 +171,18 @@ def arrange(
             b += 1
     for i in range(loose.shape[0]):
         out[b, 0], out[b, 1], out[b, 2] = loose[i, 0], loose[i, 1], loose[i, 2]
+        finite &= math.isfinite(out[b, 0]) & math.isfinite(out[b, 1]) & math.isfinite(out[b, 2])
         zlow = min(zlow, np.float64(out[b, 2]))
         b += 1
+    return finite, out, n_core, n_obs, zlow
+
+
+@numba.njit(cache=True, nogil=True)
+def arrange(
+    points: NDArray[np.floating], core: NDArray[np.bool_], loose: NDArray[np.floating], room: int
+) -> tuple[NDArray[np.floating], int, int, float]:
+    """:func:`arrange_finite` without the finiteness."""
+    _, out, n_core, n_obs, zlow = arrange_finite(points, core, loose, room)
     return out, n_core, n_obs, zlow
 
 

@@ -24,7 +24,6 @@ def _bin(
     z: float,
     ext: NDArray[np.float64],
     zr: NDArray[np.float64],
-    cr: NDArray[np.int64],
     zmin: float,
     xmin: float,
     inv_g: float,
@@ -32,15 +31,14 @@ def _bin(
     nslab: int,
     ncell: int,
 ) -> None:
-    """One point into its slab's column: y extent, the slab's z range and occupied columns."""
+    """One point into its slab's column: y extent and the slab's z range (the occupied columns are
+    read off the extents afterwards: two fewer updates a point)."""
     s = min(int((z - zmin) * inv_g), nslab - 1)
     c = min(int((x - xmin) * inv_w), ncell - 1)
     ext[s, c, 0] = max(ext[s, c, 0], -y)  # min/max, not branches: these are unpredictable
     ext[s, c, 1] = max(ext[s, c, 1], y)
     zr[s, 0] = min(zr[s, 0], z)
     zr[s, 1] = max(zr[s, 1], z)
-    cr[s, 0] = min(cr[s, 0], c)
-    cr[s, 1] = max(cr[s, 1], c)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -78,7 +76,7 @@ def _chain(
 
 
 @numba.njit(cache=True, nogil=True)  # long: per-slab hulls in one compiled pass over the points
-def _slab_hulls(
+def slab_hulls(
     points: NDArray[np.floating],
     ids: NDArray[np.intp],
     extra: NDArray[np.float64],
@@ -113,9 +111,16 @@ def _slab_hulls(
     for q in range(len(ids)):
         i = ids[q]
         x, y, z = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
-        _bin(x, y, z, ext, zr, cr, zmin, xmin, inv_g, inv_w, nslab, ncell)
+        _bin(x, y, z, ext, zr, zmin, xmin, inv_g, inv_w, nslab, ncell)
     for q in range(extra.shape[0]):
-        _bin(extra[q, 0], extra[q, 1], extra[q, 2], ext, zr, cr, zmin, xmin, inv_g, inv_w, nslab, ncell)
+        _bin(extra[q, 0], extra[q, 1], extra[q, 2], ext, zr, zmin, xmin, inv_g, inv_w, nslab, ncell)
+    for s in range(nslab):  # first and last occupied column (a point sets its column's max y)
+        if zr[s, 0] > zr[s, 1]:
+            continue
+        for k in range(ncell):
+            if ext[s, k, 1] > -np.inf:
+                cr[s, 0] = min(cr[s, 0], k)
+                cr[s, 1] = max(cr[s, 1], k)
     px = np.empty(2 * ncell + 2)
     py = np.empty(2 * ncell + 2)
     hx = np.empty(4 * ncell + 5)
@@ -190,7 +195,7 @@ def hulls_and_footprint(
     more = np.empty((0, 3)) if extra is None else np.ascontiguousarray(extra, dtype=np.float64)
     if len(idx) + len(more) == 0:
         return np.empty((0, 3)), np.empty((0, 2))
-    return _slab_hulls(p, idx, more, float(slab), SLABS, float(cell))
+    return slab_hulls(p, idx, more, float(slab), SLABS, float(cell))
 
 
 @numba.njit(cache=True, nogil=True)

@@ -35,10 +35,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.validation import integer, number
-from perception.cloud import flat_points, grid_depth, keep_freed_memory, rays, seen_through, valid_mask
+from perception.cloud import flat_points, grid_depth, keep_freed_memory, rays, valid_mask
 from perception.clusters import Cluster, ClusterOptions, FrameState, components, cover_noise
 from perception.errors import ConfigError, FrameError
-from perception.fit import FitConfig, ObjectFit, fit_box, fit_object
+from perception.fit import FitConfig
+from perception.fit_frame import fit_clusters, noise_obstacles
 from perception.frames import Intrinsics, RGBDFrame
 from perception.full_res import full_resolution
 from perception.geometry import invert
@@ -47,7 +48,6 @@ from perception.result import (
     PerceptionResult,
     build_result,
     containment,
-    obstacle_id,
     to_frame,
     verify_coverage,
 )
@@ -66,6 +66,7 @@ from perception.workspace import (
     Coverage,
     Workspace,
     classify,
+    classify_segments,
     count_classes,
 )
 
@@ -109,6 +110,7 @@ class PerceptionConfig:
     fit: FitConfig = field(default_factory=FitConfig)
     track_distance: float = 0.06  # m, an object within this of a tracked one keeps its id
     track_keep: int = 5  # frames an unseen object keeps its id
+    fit_workers: int = 0  # threads fitting a frame's objects; 0: $PPC_FIT_WORKERS, else one per CPU
 
     def __post_init__(self) -> None:
         integer("stride", self.stride, ConfigError, minimum=1)
@@ -116,6 +118,7 @@ class PerceptionConfig:
         integer("grid_pixels", self.grid_pixels, ConfigError, minimum=0)
         integer("min_valid", self.min_valid, ConfigError, minimum=1)
         integer("track_keep", self.track_keep, ConfigError, minimum=0)
+        integer("fit_workers", self.fit_workers, ConfigError, minimum=0)
         number("min_depth", self.min_depth, ConfigError, positive=True)
         number("max_depth", self.max_depth, ConfigError, minimum=self.min_depth)
         number("support_tolerance", self.support_tolerance, ConfigError, positive=True, maximum=0.1)
@@ -213,21 +216,16 @@ def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | No
     fu, fv = rays(f.intr, f.stride)
     scfg = config.segment
     grazing = (2.0 * f.stride / f.intr.fx, 2.0 * f.stride / f.intr.fy, max(scfg.max_grazing_tan, 0.0))
-    codes = classify(
-        f.z,
-        f.valid,
-        fu,
-        fv,
-        f.T_base_camera,
-        workspace,
-        f.table,
-        config.support_tolerance,
-        scfg.support_margin,
-        grazing,
-    )
     if robot_mask is not None and f.pose_source == "camera":  # (H1b) no pose, no table: the robot
         f.warnings.append(f"{f.where}: no camera pose and no support surface: the robot cannot be placed")
         robot_mask = None  # would be placed at random: its body is not removed (it becomes obstacles)
+    args = (f.z, f.valid, fu, fv, f.T_base_camera, workspace, f.table, config.support_tolerance)
+    if robot_mask is None:  # the candidates labelled in the same pass (perception.clusters uses them)
+        codes, f.labelled = classify_segments(
+            *args, scfg.support_margin, grazing, (scfg.jump_abs, scfg.jump_rel)
+        )
+    else:  # the self-filter changes codes: labelled afterwards
+        codes = classify(*args, scfg.support_margin, grazing)
     if robot_mask is not None:
         flat = codes.reshape(-1)
         cand = np.flatnonzero((flat == CANDIDATE) | (flat == GRAZING))
@@ -244,45 +242,9 @@ def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | No
 def _fit(
     f: FrameState, clusters: list[Cluster], config: PerceptionConfig, codes: NDArray[np.uint8]
 ) -> tuple[list[PerceivedObstacle], list[float]]:
-    """Superellipsoids around every cluster, in the base frame; its pixels marked OBJECT."""
-    T_base_fit = f.T_base_camera @ f.T_camera_fit
-    T_fit_camera = invert(f.T_camera_fit)
-    cam_in_fit = T_fit_camera[:3, 3]
-    free_cfg = replace(config.fit, extend_to_table=False, hidden_depth=False)
-
-    def free(points: NDArray[np.float64]) -> NDArray[np.bool_]:  # what the camera saw through (carving)
-        return seen_through(points, f.T_camera_fit, f.intr, f.stride, f.z, f.valid, 0.005, 0.01)
-
-    flat_codes = codes.reshape(-1)
-    objects: list[PerceivedObstacle] = []
-    fit_ms: list[float] = []
-    for k, c in enumerate(clusters, start=1):
-        if c.box is not None:
-            part = fit_box(c.box[0], c.box[1], len(c.points), config.fit)
-            volume = part.shape.volume()
-            fit = ObjectFit([part], volume, volume, 0.0)
-        else:
-            core = flat_codes[c.pixels] == CANDIDATE  # the rest: attached flying pixels and rim
-            mask = None if core.all() or not core.any() else core
-            if c.standing:
-                fit = fit_object(c.points, c.mid[:2] - cam_in_fit[:2], config.fit, free, core=mask)
-            else:
-                fit = fit_object(c.points, None, free_cfg, None, core=mask)
-        fit_ms.append(fit.ms)
-        flat_codes[c.pixels] = OBJECT
-        for p, part in enumerate(fit.parts):
-            stats = {
-                "scale": part.scale,
-                "mean_level": part.mean_level,
-                "volume": part.shape.volume(),
-                "support": part.support,
-                "margin": config.fit.margin,
-            }
-            shape = to_frame(part.shape, T_base_fit, validate=False)  # rigid by construction
-            objects.append(
-                PerceivedObstacle(obstacle_id(k, p), "object", shape, k, p, part.points, stats, c.standing)
-            )
-    return objects, fit_ms
+    """Superellipsoids around every cluster, in the base frame; its pixels marked OBJECT (on
+    ``fit_workers`` threads: perception.fit_frame)."""
+    return fit_clusters(f, clusters, config.fit, config.fit_workers, codes)
 
 
 def perceive_frame(
@@ -320,12 +282,8 @@ def perceive_frame(
         if f.table is not None:
             shapes.insert(0, (0, to_frame(f.table.slab, T_base_fit, validate=False)))
         boxed = cover_noise(f, codes, clusters, shapes, opts)
-        for j, c in enumerate(boxed, start=1):
-            assert c.box is not None
-            shape = to_frame(
-                fit_box(c.box[0], c.box[1], len(c.points), config.fit).shape, T_base_fit, validate=False
-            )
-            noise.append(PerceivedObstacle(f"noise{j}", "object", shape, None, 0, len(c.points), {}, False))
+        noise = noise_obstacles(boxed, T_base_fit, config.fit)  # perception.fit's fit_box, batched
+        for c in boxed:
             codes.reshape(-1)[c.pixels] = OBJECT  # covered by its box (verify_coverage tests it)
     t_fit = time.perf_counter()
     full = None

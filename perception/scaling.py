@@ -100,6 +100,29 @@ def _part_levels(
             if p[e] == POWERS[j]:
                 slot[e] = j
     top = np.zeros(ne)  # the largest level^(2m)
+    if slot.min() >= 0:  # every exponent from the table: per power the largest sum, in registers
+        m2 = m3 = m4 = m6 = m8 = m16 = 0.0
+        for i in range(local.shape[0]):
+            a = abs(local[i, 0] - mid[0]) / half[0]
+            b = abs(local[i, 1] - mid[1]) / half[1]
+            c = abs(local[i, 2] - mid[2]) / half[2]
+            a2, b2, c2 = a * a, b * b, c * c
+            a3, b3, c3 = a2 * a, b2 * b, c2 * c
+            a4, b4, c4 = a2 * a2, b2 * b2, c2 * c2
+            a8, b8, c8 = a4 * a4, b4 * b4, c4 * c4
+            m2 = max(m2, a2 + b2 + c2)  # the sums of _powers' products, in the same order
+            m3 = max(m3, a3 + b3 + c3)
+            m4 = max(m4, a4 + b4 + c4)
+            m6 = max(m6, a3 * a3 + b3 * b3 + c3 * c3)
+            m8 = max(m8, a8 + b8 + c8)
+            m16 = max(m16, a8 * a8 + b8 * b8 + c8 * c8)
+        best = (m2, m3, m4, m6, m8, m16)
+        worst = np.empty(ne)
+        for e in range(ne):
+            for j in range(len(POWERS)):
+                if slot[e] == j:
+                    worst[e] = best[j] ** (1.0 / p[e])
+        return mid, half, worst, local.shape[0]
     table = np.empty((3, len(POWERS)))
     r = np.empty(3)
     for i in range(local.shape[0]):
@@ -120,7 +143,7 @@ def _part_levels(
 
 
 @numba.njit(cache=True, nogil=True)
-def _best_shape(
+def best_shape_kernel(
     vertices: NDArray[np.float64],
     yaws: NDArray[np.float64],
     min_semi_axis: float,
@@ -148,7 +171,7 @@ def best_shape(
     """Of the candidate ``yaws``, and the exponents, the smallest shape containing the vertices
     (:func:`part_levels` for each yaw; one compiled call): (yaw index, box centre and semi-axes in
     that yaw's frame, exponent index, largest level, volume of the scaled shape before the margin)."""
-    return _best_shape(
+    return best_shape_kernel(
         np.ascontiguousarray(vertices, dtype=np.float64),
         np.ascontiguousarray(yaws, dtype=np.float64),
         float(min_semi_axis),
@@ -179,7 +202,7 @@ def part_levels(
 
 
 @numba.njit(cache=True, nogil=True)
-def _mean_level(
+def mean_level_kernel(
     points: NDArray[np.floating],
     ids: NDArray[np.intp],
     centre: NDArray[np.float64],
@@ -209,7 +232,7 @@ def _mean_level(
 def mean_level(points: NDArray[np.floating], ids: NDArray[np.intp], shape: Superellipsoid) -> float:
     """Mean level of ``points[ids]`` in ``shape`` (3-D; the tightness statistic of a part)."""
     return float(
-        _mean_level(
+        mean_level_kernel(
             np.ascontiguousarray(points),
             np.asarray(ids, dtype=np.intp),
             np.ascontiguousarray(shape.center, dtype=np.float64),
@@ -221,7 +244,7 @@ def mean_level(points: NDArray[np.floating], ids: NDArray[np.intp], shape: Super
 
 
 @numba.njit(cache=True, nogil=True)
-def _levels(
+def levels_kernel(
     points: NDArray[np.floating],
     ids: NDArray[np.intp],
     centre: NDArray[np.float64],
@@ -269,7 +292,7 @@ def levels(
 ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
     """Levels of ``points[ids]`` in ``shape``, and the side of the shape each lies on (0..5: -x,
     +x, -y, +y, -z, +z of its frame)."""
-    return _levels(
+    return levels_kernel(
         np.ascontiguousarray(points),
         np.asarray(ids, dtype=np.intp),
         np.ascontiguousarray(shape.center, dtype=np.float64),

@@ -127,42 +127,86 @@ def _find(parent: NDArray[np.int32], i: int) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
-def _join(parent: NDArray[np.int32], a: int, b: int) -> None:
+def _join(parent: NDArray[np.int32], a: int, b: int) -> int:
     """Merge the sets of provisional labels ``a`` and ``b``; the smaller root wins, so a root is
-    its set's smallest label (the earliest in raster order)."""
+    its set's smallest label (the earliest in raster order). Returns that root."""
     ra, rb = _find(parent, a), _find(parent, b)
     if ra < rb:
         parent[rb] = ra
-    elif rb < ra:
-        parent[ra] = rb
+        return ra
+    parent[ra] = rb
+    return rb
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def label_row(
+    mask: NDArray[np.generic],
+    want: int,
+    depth: NDArray[np.float32],
+    labels: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    sizes: NDArray[np.int64],
+    i: int,
+    jump_abs: float,
+    jump_rel: float,
+    n_prov: int,
+    flat: NDArray[np.int64],
+    n_mask: int,
+    lists: NDArray[np.int64],
+    n_lists: NDArray[np.int64],
+    codes: tuple[int, int],
+) -> tuple[int, int]:
+    """The raster labelling of row ``i``: each pixel whose ``mask`` value is ``want`` is labelled
+    (:func:`_link`, flat ``labels``) and its flat index appended to ``flat``; the other pixels
+    whose value is ``codes[0]`` or ``codes[1]`` are listed in ``lists[0]`` or ``lists[1]`` (their
+    counts in ``n_lists``: on the way, no other sweep).
+    Returns the counts of provisional labels and of mask pixels. Inlined:
+    :func:`perception.workspace.classify_segments` calls it on each row once it is classified."""
+    w = mask.shape[1]
+    for j in range(w):
+        if mask[i, j] != want:
+            m = mask[i, j]
+            if m == codes[0] or m == codes[1]:
+                r = 0 if m == codes[0] else 1
+                lists[r, n_lists[r]] = i * w + j
+                n_lists[r] += 1
+            continue
+        flat[n_mask] = i * w + j
+        n_mask += 1
+        n_prov = _link(mask, want, depth, labels, parent, sizes, i, j, jump_abs, jump_rel, n_prov)
+    return n_prov, n_mask
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _link(
-    mask: NDArray[np.bool_],
+    mask: NDArray[np.generic],
+    want: int,
     depth: NDArray[np.float32],
     labels: NDArray[np.int32],
     parent: NDArray[np.int32],
+    sizes: NDArray[np.int64],
     i: int,
     j: int,
     jump_abs: float,
     jump_rel: float,
     n_prov: int,
 ) -> int:
-    """Give mask pixel (i, j) its provisional label from its W, NW, N and NE neighbours within
-    the depth jump (the threshold is the earlier pixel's), joining theirs, or a new one; returns
-    the number of provisional labels."""
+    """The labelling's step for one pixel (i, j) whose ``mask`` value is ``want``: it takes the
+    provisional label of its W, NW, N and NE neighbours within the depth jump (the threshold is
+    the earlier pixel's), joining theirs, or a new one, counted in ``sizes``; returns the
+    provisional label count. Inlined into :func:`label_row` (the raster sweep) and into
+    :func:`_label`'s pass over given pixels (the leftovers of :func:`perception.grow.grow`)."""
     w = mask.shape[1]
     p = i * w + j
     zc = depth[i, j]
     lab = 0
-    if j > 0 and mask[i, j - 1]:
+    if j > 0 and mask[i, j - 1] == want:
         ze = depth[i, j - 1]
         if abs(zc - ze) < jump_abs + jump_rel * ze:
             lab = labels[p - 1]
     if i > 0:
         for b in range(max(j - 1, 0), min(j + 2, w)):
-            if not mask[i - 1, b]:
+            if mask[i - 1, b] != want:
                 continue
             ze = depth[i - 1, b]
             if abs(zc - ze) < jump_abs + jump_rel * ze:
@@ -170,72 +214,32 @@ def _link(
                 if lab == 0:
                     lab = le
                 elif le != lab:
-                    _join(parent, lab, le)
+                    lab = _join(parent, lab, le)
     if lab == 0:
         n_prov += 1
         parent[n_prov] = n_prov
+        sizes[n_prov] = 0
         lab = n_prov
     labels[p] = lab
+    sizes[lab] += 1
     return n_prov
 
 
-@numba.njit(cache=True, nogil=True)  # long: connected components over the pixel grid in one compiled pass
-def _label(
-    mask: NDArray[np.bool_],
-    depth: NDArray[np.float32],
-    jump_abs: float,
-    jump_rel: float,
-    given: NDArray[np.int64],
+@numba.njit(cache=True, nogil=True)
+def resolve(
+    labels: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    sizes: NDArray[np.int64],
+    n_prov: int,
+    flat: NDArray[np.int64],
+    n_mask: int,
+    h: int,
+    w: int,
 ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
-    """Labels (h, w), per-label counts (k + 1,), flat indices grouped by label and their slice
-    bounds (k + 2,) (see :class:`Segments`): one raster pass with provisional labels and their
-    equivalences (:func:`_link`), then a pass over the mask pixels and a counting sort.
-    ``given``: the mask's flat indices in raster order when known (a few leftovers: the image is
-    not swept), else empty."""
-    h, w = mask.shape
-    labels = np.zeros(h * w, dtype=np.int32)
-    parent = np.empty(h * w + 1, dtype=np.int32)  # provisional labels (only the used part is touched)
-    # the raster scan repeats _link's steps written out: so compiled, it is a fifth faster
-    parent[0] = 0
-    n_prov = 0
-    if len(given):
-        flat = given
-        n_mask = len(given)
-        for q in range(n_mask):
-            i = given[q] // w
-            n_prov = _link(mask, depth, labels, parent, i, given[q] - i * w, jump_abs, jump_rel, n_prov)
-    else:
-        flat = np.empty(h * w, dtype=np.int64)  # mask pixels in raster order
-        n_mask = 0
-        for i in range(h):
-            for j in range(w):
-                if not mask[i, j]:
-                    continue
-                p = i * w + j
-                flat[n_mask] = p
-                n_mask += 1
-                zc = depth[i, j]
-                lab = 0
-                if j > 0 and mask[i, j - 1]:
-                    ze = depth[i, j - 1]
-                    if abs(zc - ze) < jump_abs + jump_rel * ze:
-                        lab = labels[p - 1]
-                if i > 0:
-                    for b in range(max(j - 1, 0), min(j + 2, w)):
-                        if not mask[i - 1, b]:
-                            continue
-                        ze = depth[i - 1, b]
-                        if abs(zc - ze) < jump_abs + jump_rel * ze:
-                            le = labels[p - w + b - j]
-                            if lab == 0:
-                                lab = le
-                            elif le != lab:
-                                _join(parent, lab, le)
-                if lab == 0:
-                    n_prov += 1
-                    parent[n_prov] = n_prov
-                    lab = n_prov
-                labels[p] = lab
+    """The provisional labels (flat ``labels``, their union-find ``parent``, their pixel counts
+    ``sizes``) of the mask pixels ``flat[:n_mask]`` (raster order) -> final labels (h, w), counts,
+    order and starts (see :class:`Segments`): a sweep over the labels, then one over the pixels
+    relabelling them and placing them (a counting sort: the counts come from ``sizes``)."""
     # final ids in raster order of each component's first pixel, i.e. in the order of the roots
     # (a root is its set's smallest label and labels are made in raster order); parent[l] < l for
     # a non-root, so one increasing sweep resolves every label to its root's id
@@ -251,22 +255,72 @@ def _label(
             parent[lab] = r
             ids[lab] = ids[r]
     counts = np.zeros(k + 1, dtype=np.int64)
-    for q in range(n_mask):
-        p = flat[q]
-        lab = ids[labels[p]]
-        labels[p] = lab
-        counts[lab] += 1
+    for lab in range(1, n_prov + 1):
+        counts[ids[lab]] += sizes[lab]
     starts = np.zeros(k + 2, dtype=np.intp)
     for lab in range(1, k + 1):
         starts[lab + 1] = starts[lab] + counts[lab]
     pos = starts.copy()
     order = np.empty(n_mask, dtype=np.intp)
-    for q in range(n_mask):
+    for q in range(n_mask):  # relabelled and placed in one pass
         p = flat[q]
-        lab = labels[p]
+        lab = ids[labels[p]]
+        labels[p] = lab
         order[pos[lab]] = p
         pos[lab] += 1
     return labels.reshape((h, w)), counts, order, starts
+
+
+@numba.njit(cache=True, nogil=True)
+def _label(
+    mask: NDArray[np.bool_],
+    depth: NDArray[np.float32],
+    jump_abs: float,
+    jump_rel: float,
+    given: NDArray[np.int64],
+) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
+    """Labels (h, w), per-label counts (k + 1,), flat indices grouped by label and their slice
+    bounds (k + 2,) (see :class:`Segments`): one raster pass with provisional labels and their
+    equivalences (:func:`label_row`), then :func:`resolve`. ``given``: the mask's flat indices in
+    raster order when known (a few leftovers: the image is not swept), else empty."""
+    h, w = mask.shape
+    labels = np.zeros(h * w, dtype=np.int32)
+    parent = np.empty(h * w + 1, dtype=np.int32)  # provisional labels (only the used part is touched)
+    parent[0] = 0
+    sizes = np.empty(h * w + 1, dtype=np.int64)  # pixels per provisional label
+    n_prov = 0
+    if len(given):
+        flat = given
+        n_mask = len(given)
+        for q in range(n_mask):
+            i = given[q] // w
+            n_prov = _link(
+                mask, True, depth, labels, parent, sizes, i, given[q] - i * w, jump_abs, jump_rel, n_prov
+            )
+    else:
+        flat = np.empty(h * w, dtype=np.int64)  # mask pixels in raster order
+        n_mask = 0
+        none = np.zeros((2, 0), dtype=np.int64)  # nothing else listed (a mask has no other value)
+        n_none = np.zeros(2, dtype=np.int64)
+        for i in range(h):
+            n_prov, n_mask = label_row(
+                mask,
+                True,
+                depth,
+                labels,
+                parent,
+                sizes,
+                i,
+                jump_abs,
+                jump_rel,
+                n_prov,
+                flat,
+                n_mask,
+                none,
+                n_none,
+                (2, 2),
+            )
+    return resolve(labels, parent, sizes, n_prov, flat, n_mask, h, w)
 
 
 def label_grid(

@@ -57,6 +57,46 @@ class Plane:
         return factor
 
 
+@numba.njit(cache=True, nogil=True)
+def _plane_inliers(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    g: int,
+    n: NDArray[np.float32],
+    offset: np.float32,
+    thr: np.float32,
+) -> NDArray[np.uint8]:
+    h, w = (z.shape[0] + g - 1) // g, (z.shape[1] + g - 1) // g
+    out = np.empty((h, w), dtype=np.uint8)
+    col = np.empty(w, dtype=np.float32)
+    for j in range(w):
+        col[j] = n[0] * fu[j * g] + n[2]
+    for i in range(h):
+        r = n[1] * fv[i * g]
+        for j in range(w):  # Plane.height_grid's float32 operations, in its order
+            hgt = (r + col[j]) * z[i * g, j * g] + offset
+            out[i, j] = valid[i * g, j * g] & (abs(hgt) < thr)
+    return out
+
+
+def plane_inliers(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    g: int,
+    plane: Plane,
+    threshold: float,
+) -> NDArray[np.uint8]:
+    """1 (uint8) where a valid pixel of every ``g``-th row and column of the grid depth ``z`` is
+    within ``threshold`` metres of ``plane`` (its height as :meth:`Plane.height_grid` computes it,
+    in float32), else 0: one compiled pass, no image-sized temporaries."""
+    n = plane.normal.astype(np.float32)
+    return _plane_inliers(z, valid, fu, fv, int(g), n, np.float32(plane.offset), np.float32(threshold))
+
+
 @dataclass(frozen=True)
 class TableConfig:
     """Table detection and slab parameters (metres, degrees)."""
@@ -375,12 +415,8 @@ def find_table(
 
     g = config.region_stride
     fu, fv = rays(intr, stride)
-    inliers = valid[::g, ::g] & (
-        np.abs(plane.height_grid(z[::g, ::g], fu[::g], fv[::g])) < np.float32(config.inlier_threshold)
-    )
-    n_lab, labels = cv2.connectedComponents(
-        inliers.view(np.uint8), connectivity=8
-    )  # (the stats variant is 4x slower)
+    inliers = plane_inliers(z, valid, fu, fv, g, plane, config.inlier_threshold)
+    n_lab, labels = cv2.connectedComponents(inliers, connectivity=8)  # (the stats variant is 4x slower)
     if n_lab < 2:
         raise FrameError("no table in view: the chosen plane has no inlier pixels")
     areas = np.bincount(labels.reshape(-1), minlength=n_lab)

@@ -9,6 +9,9 @@ saves the most box volume, when its pieces' boxes take less than ``split_ratio``
 per node); each final part tries its own footprint's orientation too (perception.fit). Then every
 point goes down the cuts (:func:`route`) with the same arithmetic as the search, so each lands in
 exactly one leaf.
+
+The fit runs its compiled twin (:mod:`perception.cut_tree`: the same tree, one call to grow it and
+one to route); this one is the reference the tests hold it to.
 """
 
 from __future__ import annotations
@@ -79,7 +82,7 @@ def _make_node(search: NDArray[np.float64], idx: NDArray[np.intp], split: Splitt
 
 
 @numba.njit(cache=True, nogil=True)
-def _suborders(orders: NDArray[np.intp], keep: NDArray[np.bool_]) -> NDArray[np.intp]:
+def suborders(orders: NDArray[np.intp], keep: NDArray[np.bool_]) -> NDArray[np.intp]:
     """The orders (3, n) restricted to the rows where ``keep``, renumbered 0..k-1 (O(n), no sort)."""
     n = len(keep)
     new = np.full(n, -1, dtype=np.intp)
@@ -102,7 +105,7 @@ def _suborders(orders: NDArray[np.intp], keep: NDArray[np.bool_]) -> NDArray[np.
 def _child(parent: _Node, keep: NDArray[np.bool_], split: Splitting) -> _Node:
     """A piece of ``parent``, in its frame (its yaw; each final part also tries its own footprint's)
     so that the sort orders carry over."""
-    return _node(parent.idx[keep], parent.yaw, parent.local[keep], _suborders(parent.orders, keep), split)
+    return _node(parent.idx[keep], parent.yaw, parent.local[keep], suborders(parent.orders, keep), split)
 
 
 def _pieces(local_axis: NDArray[np.float64], thresholds: tuple[float, ...]) -> NDArray[np.intp]:

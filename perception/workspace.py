@@ -19,6 +19,9 @@ point is built from its depth and ray, moved to the base and the table frame, an
     GRAZING   a candidate seen nearly edge-on (a "flying pixel"): segmented on its own
 
 The later stages mark ROBOT (self-filter), NOISE and OBJECT (fitted, covered by construction).
+:func:`classify_segments` (no self-filter to apply) also labels the CANDIDATE pixels and lists the
+GRAZING and BAND pixels in one sweep of the codes, so that the segmentation (perception.clusters)
+never sweeps the image again: the labels are those :func:`perception.segment.segment` gives.
 :class:`Coverage` holds the counts reported per frame.
 """
 
@@ -32,10 +35,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.validation import number
+from perception.cloud import PARALLEL
 from perception.errors import ConfigError
+from perception.segment import Segments, label_row, resolve
 
 INVALID, OUTSIDE, SUPPORT, SLAB, CANDIDATE, GRAZING, ROBOT, NOISE, OBJECT, BAND = range(10)
 BAND_LOW = 0.004  # m: support points higher than this above the plane are BAND (see classify)
+# grids this large are classified on every numba thread (perception.cloud: Threads); smaller ones
+# serially: at 640x480 the launch and the outlined loop cost what the second thread saves
+PARALLEL_PIXELS = 500_000
 
 REACH = 0.9  # m: the LWR4+ reaches 0.878 m (0.4 + 0.39 + 0.078 + 0.01) from its shoulder ...
 SHOULDER = 0.31  # ... which is this high above its base
@@ -110,7 +118,85 @@ def pixel_code(
     return code
 
 
-@numba.njit(cache=True, nogil=True)  # long: every pixel classified in one compiled pass
+@numba.njit(cache=True, nogil=True, inline="always")  # long: one row of _classify, every test inlined
+def _classify_row(
+    i: int,
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    out: NDArray[np.uint8],
+    cols: NDArray[np.float64],
+    M: NDArray[np.float64],
+    fv: NDArray[np.float32],
+    box: NDArray[np.float64],
+    has_table: bool,
+    tol: float,
+    band: float,
+    rect: NDArray[np.float64],
+    slab: NDArray[np.float64],
+    foot_u: float,
+    foot_v: float,
+    max_tan: float,
+    no: tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float32], NDArray[np.bool_]],
+) -> None:
+    """Row ``i`` of :func:`_classify` (reads its own and its neighbours' inputs, writes its own
+    output row only); ``cols``: the column terms (6, w), ``no``: rows without neighbours."""
+    h, w = z.shape
+    c0, c1, c2, c3, c4, c5 = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+    r0, r1, r2 = M[0, 1] * fv[i] + M[0, 2], M[1, 1] * fv[i] + M[1, 2], M[2, 1] * fv[i] + M[2, 2]
+    r3, r4, r5 = M[3, 1] * fv[i] + M[3, 2], M[4, 1] * fv[i] + M[4, 2], M[5, 1] * fv[i] + M[5, 2]
+    zi, vi, oi = z[i], valid[i], out[i]
+    for j in range(w):  # every test computed, then one choice: no branch on the data
+        d = np.float64(zi[j])
+        b0 = d * (c0[j] + r0) + M[0, 3]
+        b1 = d * (c1[j] + r1) + M[1, 3]
+        b2 = d * (c2[j] + r2) + M[2, 3]
+        tx = d * (c3[j] + r3) + M[3, 3]
+        ty = d * (c4[j] + r4) + M[4, 3]
+        tz = d * (c5[j] + r5) + M[5, 3]
+        code = pixel_code(b0, b1, b2, tx, ty, tz, box, has_table, tol, band, rect, slab)
+        if not vi[j]:
+            code = np.uint8(0)  # INVALID
+        oi[j] = code
+    if max_tan > 0:  # the candidates seen edge-on: GRAZING
+        # the column neighbours' rows (none on the first and last rows: never valid there)
+        up, vu, down, vd = (z[i - 1], valid[i - 1], z[i + 1], valid[i + 1]) if 0 < i < h - 1 else no
+        for j in range(1, w - 1):  # every test computed, then one choice: no branch on the data
+            zc = zi[j]
+            edge = vi[j - 1] & vi[j + 1] & (abs(zi[j + 1] - zi[j - 1]) > max_tan * (zc * foot_u))
+            edge |= vu[j] & vd[j] & (abs(down[j] - up[j]) > max_tan * (zc * foot_v))
+            c = oi[j]
+            oi[j] = np.uint8(5) if (c == 4) & edge else c
+        for j in (0, w - 1):  # the first and last columns: the column test only
+            if oi[j] == 4 and vu[j] and vd[j] and abs(down[j] - up[j]) > max_tan * (zi[j] * foot_v):
+                oi[j] = 5
+
+
+@numba.njit(cache=True, nogil=True)
+def _classify_setup(
+    z: NDArray[np.float32], fu: NDArray[np.float32], T_bc: NDArray[np.float64], T_tc: NDArray[np.float64]
+) -> tuple[
+    NDArray[np.uint8],
+    tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float32], NDArray[np.bool_]],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:
+    """Both classification kernels' set-up: output, "no column neighbours" and per-column terms (a
+    point is d * (fu[j], fv[i], 1): each coordinate is d * (col[j] + row[i]) + t; 6 rows: base
+    x y z, table x y z)."""
+    w = z.shape[1]
+    out = np.empty(z.shape, dtype=np.uint8)  # every pixel written
+    no = (z[0], np.zeros(w, dtype=np.bool_), z[0], np.zeros(w, dtype=np.bool_))
+    M = np.empty((6, 4))
+    M[:3] = T_bc[:3]
+    M[3:] = T_tc[:3]
+    col = np.empty((6, w))
+    for r in range(6):
+        for j in range(w):
+            col[r, j] = M[r, 0] * fu[j]
+    return out, no, M, col
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _classify(
     z: NDArray[np.float32],
     valid: NDArray[np.bool_],
@@ -131,52 +217,82 @@ def _classify(
     """Kernel of :func:`classify` (numba, one pass over the pixels: long by design). ``rect``:
     centre x, y, cos, sin of the yaw, half x, y (grown);
     ``slab``: centre x, y, z, cos, sin of its yaw, 1/a, 1/b, 1/c (semi-axes, m = 2), table frame."""
-    h, w = z.shape
-    out = np.empty((h, w), dtype=np.uint8)  # every pixel written
-    # a point is d * (fu[j], fv[i], 1): each transformed coordinate is d * (col[j] + row[i]) + t,
-    # the column and row terms computed once (6 rows: base x y z, table x y z)
-    M = np.empty((6, 4))
-    M[:3] = T_bc[:3]
-    M[3:] = T_tc[:3]
-    col = np.empty((6, w))
-    for r in range(6):
-        for j in range(w):
-            col[r, j] = M[r, 0] * fu[j]
-    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
-    for i in range(h):
-        r0, r1, r2 = M[0, 1] * fv[i] + M[0, 2], M[1, 1] * fv[i] + M[1, 2], M[2, 1] * fv[i] + M[2, 2]
-        r3, r4, r5 = M[3, 1] * fv[i] + M[3, 2], M[4, 1] * fv[i] + M[4, 2], M[5, 1] * fv[i] + M[5, 2]
-        zi, vi, oi = z[i], valid[i], out[i]
-        for j in range(w):  # every test computed, then one choice: no branch on the data
-            d = np.float64(zi[j])
-            b0 = d * (c0[j] + r0) + M[0, 3]
-            b1 = d * (c1[j] + r1) + M[1, 3]
-            b2 = d * (c2[j] + r2) + M[2, 3]
-            tx = d * (c3[j] + r3) + M[3, 3]
-            ty = d * (c4[j] + r4) + M[4, 3]
-            tz = d * (c5[j] + r5) + M[5, 3]
-            code = pixel_code(b0, b1, b2, tx, ty, tz, box, has_table, tol, band, rect, slab)
-            if not vi[j]:
-                code = np.uint8(0)  # INVALID
-            oi[j] = code
-        if max_tan > 0:  # the candidates seen edge-on: GRAZING
-            for j in range(w):
-                if oi[j] != 4:
-                    continue
-                zc = zi[j]
-                if (
-                    0 < j < w - 1
-                    and vi[j - 1]
-                    and vi[j + 1]
-                    and abs(zi[j + 1] - zi[j - 1]) > max_tan * (zc * foot_u)
-                ) or (
-                    0 < i < h - 1
-                    and valid[i - 1, j]
-                    and valid[i + 1, j]
-                    and abs(z[i + 1, j] - z[i - 1, j]) > max_tan * (zc * foot_v)
-                ):
-                    oi[j] = 5
+    out, no, M, col = _classify_setup(z, fu, T_bc, T_tc)
+    for i in numba.prange(z.shape[0]):  # rows on every thread (each row writes its own only)
+        _classify_row(
+            i, z, valid, out, col, M, fv, box, has_table, tol, band, rect, slab, foot_u, foot_v, max_tan, no
+        )
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _classify_serial(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    T_bc: NDArray[np.float64],
+    box: NDArray[np.float64],
+    has_table: bool,
+    T_tc: NDArray[np.float64],
+    tol: float,
+    band: float,
+    rect: NDArray[np.float64],
+    slab: NDArray[np.float64],
+    foot_u: float,
+    foot_v: float,
+    max_tan: float,
+) -> NDArray[np.uint8]:
+    """:func:`_classify` on one thread (a smaller image: no thread launch, measured cheaper)."""
+    out, no, M, col = _classify_setup(z, fu, T_bc, T_tc)
+    for i in range(z.shape[0]):
+        _classify_row(
+            i, z, valid, out, col, M, fv, box, has_table, tol, band, rect, slab, foot_u, foot_v, max_tan, no
+        )
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _segments(
+    codes: NDArray[np.uint8], z: NDArray[np.float32], jump_abs: float, jump_rel: float
+) -> tuple[
+    tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]],
+    NDArray[np.int64],
+    NDArray[np.int64],
+]:
+    """Kernel of :func:`classify_segments` after the classification: one sweep of the codes
+    labelling the CANDIDATE pixels row by row (perception.segment.label_row) and listing the
+    GRAZING and BAND pixels on the way."""
+    h, w = codes.shape
+    n = h * w  # the labelling's buffers (only the used part is touched)
+    labels = np.zeros(n, dtype=np.int32)
+    parent = np.empty(n + 1, dtype=np.int32)
+    parent[0] = 0
+    sizes = np.empty(n + 1, dtype=np.int64)  # pixels per provisional label
+    flat = np.empty(n, dtype=np.int64)
+    lists = np.empty((2, n), dtype=np.int64)  # GRAZING, BAND
+    n_lists = np.zeros(2, dtype=np.int64)
+    n_prov = n_mask = 0
+    for i in range(h):
+        n_prov, n_mask = label_row(
+            codes,
+            4,
+            z,
+            labels,
+            parent,
+            sizes,
+            i,
+            jump_abs,
+            jump_rel,
+            n_prov,
+            flat,
+            n_mask,
+            lists,
+            n_lists,
+            (5, 9),
+        )
+    segs = resolve(labels, parent, sizes, n_prov, flat, n_mask, h, w)
+    return segs, lists[0, : n_lists[0]], lists[1, : n_lists[1]]
 
 
 def classify(
@@ -195,7 +311,7 @@ def classify(
     :class:`perception.table.Table` (None: no support, every workspace point is a candidate);
     ``grazing``: (foot_u, foot_v, max_tan) of the edge-on test (:func:`perception.segment.object_mask`)."""
     box, T_tc, rect, slab = table_terms(workspace, table, margin)
-    return _classify(
+    args = (
         z,
         valid,
         fu,
@@ -212,6 +328,49 @@ def classify(
         float(grazing[1]),
         float(grazing[2]),
     )
+    with PARALLEL:  # a parallel kernel (perception.cloud: Threads)
+        if z.size >= PARALLEL_PIXELS:
+            codes: NDArray[np.uint8] = _classify(*args)
+        else:
+            codes = _classify_serial(*args)
+            if not _classify.signatures:  # compiled (or loaded) with its twin: at warm-up, not mid-run
+                _classify(*args)
+    return codes
+
+
+@dataclass
+class Labelled:
+    """What :func:`classify_segments` finds besides the classes: the depth-connected components
+    of the CANDIDATE pixels (as :func:`perception.segment.segment` labels them) and the flat
+    indices, in raster order, of the GRAZING and the BAND pixels."""
+
+    segments: Segments
+    grazing: NDArray[np.int64]
+    band: NDArray[np.int64]
+
+
+def classify_segments(
+    z: NDArray[np.float32],
+    valid: NDArray[np.bool_],
+    fu: NDArray[np.float32],
+    fv: NDArray[np.float32],
+    T_base_camera: NDArray[np.float64],
+    workspace: Workspace,
+    table: Any | None,
+    tolerance: float,
+    margin: float,
+    grazing: tuple[float, float, float],
+    jump: tuple[float, float],
+) -> tuple[NDArray[np.uint8], Labelled]:
+    """:func:`classify`, the CANDIDATE pixels labelled in the same pass (depth jump ``jump``:
+    ``jump_abs``, ``jump_rel`` of :class:`perception.segment.SegmentConfig`), the GRAZING pixels
+    and the BAND pixels listed, those of them next to a CANDIDATE apart (the only band pixels
+    that can seed the growth, :func:`perception.grow.grow`): the same labels as ``segment(codes == CANDIDATE, z,
+    config)``, without sweeping the image again (valid only while no code changes: the
+    self-filter relabels)."""
+    codes = classify(z, valid, fu, fv, T_base_camera, workspace, table, tolerance, margin, grazing)
+    segs, loose, band = _segments(codes, z, float(jump[0]), float(jump[1]))
+    return codes, Labelled(Segments(*segs), loose, band)
 
 
 def table_terms(

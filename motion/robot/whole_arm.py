@@ -174,7 +174,7 @@ class WholeArm:
     def _sync_obstacles(self, reactivate: bool | Sequence[str]) -> None:
         """Restack the link obstacles from the generator's and re-evaluate every pair at q;
         ``reactivate``: every pair, none (the others keep their bands), or the pairs of these
-        obstacle ids only (every pair when the rows were restacked: their order may change).
+        obstacle ids only (every pair when a restack changed which obstacles the links count).
 
         Stacked in one vectorised pass (~130 us for 64 obstacles; per-obstacle Python cost ~0.8 ms
         on the node's 1 kHz thread); a few moved obstacles only have their rows rewritten
@@ -183,7 +183,7 @@ class WholeArm:
         robot = self.robot
         obstacles = self.generator.obstacles
         synced: list[Obstacle] | None = getattr(self, "_synced", None)
-        restacked = False
+        restacked = same_pairs = False
         moved = None if synced is None or len(synced) != len(obstacles) else [
             i for i, (a, b) in enumerate(zip(synced, obstacles)) if a is not b
         ]  # fmt: skip
@@ -195,28 +195,34 @@ class WholeArm:
         ):
             self._synced = obstacles
         elif moved is None or moved:
+            before = getattr(self, "_obstacle_ids", None)
             self._synced, restacked = obstacles, True
             self._stack: Stack = stack_obstacles(obstacles, robot.reach_center)
             self._obstacle_ids, self._packed, self._reach, self._tool_ids, self._tool, _ = self._stack
+            same_pairs = before is not None and before == self._obstacle_ids  # (many moved, same rows)
         pairs = len(robot.capsules) * len(self._obstacle_ids)
         old_active, old_rho = getattr(self, "_active", None), getattr(self, "_rho", None)
-        self._lb = np.full(pairs, -np.inf)
-        self._exact = np.zeros(pairs, dtype=np.int64)
-        self._normal = np.zeros((pairs, 3))
-        self._tpar = np.zeros(pairs)
-        self._mask = np.ones(pairs, dtype=np.int64)
-        self._active = np.zeros(pairs)
-        self._rho = np.zeros(pairs)
-        pk = self._packed
-        # the pair state the kernels share, in their argument order
-        self._pairs = (pk.centers, pk.rotations, pk.semi_axes, pk.exponents, self._reach, self._lb, self._exact,
-                       self._normal, self._tpar, self._mask)  # fmt: skip
+        if restacked or old_active is None or len(old_active) != pairs:
+            self._lb = np.full(pairs, -np.inf)
+            self._exact = np.zeros(pairs, dtype=np.int64)
+            self._normal = np.zeros((pairs, 3))
+            self._tpar = np.zeros(pairs)
+            self._mask = np.ones(pairs, dtype=np.int64)
+            self._active = np.zeros(pairs)
+            self._rho = np.zeros(pairs)
+            pk = self._packed
+            # the pair state the kernels share, in their argument order
+            self._pairs = (pk.centers, pk.rotations, pk.semi_axes, pk.exponents, self._reach, self._lb,
+                           self._exact, self._normal, self._tpar, self._mask)  # fmt: skip
+        else:  # rows rewritten in place (or none): the same arrays, every pair evaluated afresh
+            self._lb[:], self._exact[:], self._normal[:], self._tpar[:], self._mask[:] = -np.inf, 0, 0.0, 0.0, 1  # fmt: skip
         self._evaluate()
         self._tool_clear = np.full(len(self._tool_ids), np.inf)
         r = robot
         guard_evaluate(self.q, r.chain_parents, r.chain_placements, r.chain_axes, self._tool_joint, self._tool_local,
                        *self._tool, EVALUATE, self._scratch, self._tool_clear)  # fmt: skip
-        if reactivate is True or restacked or old_active is None or len(old_active) != pairs:
+        fresh = restacked and not same_pairs  # (the rows a restack gives: another set of link obstacles)
+        if reactivate is True or fresh or old_active is None or len(old_active) != pairs:
             chosen = None  # every pair
         else:
             self._rho[:], self._active[:] = old_rho, old_active

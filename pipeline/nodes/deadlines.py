@@ -20,13 +20,18 @@ import time
 import numpy as np
 
 WINDOW = 1 << 16  # cycles kept for percentiles (~65 s at 1 kHz)
+STEP_BUDGET = 0.6  # of a period: a cycle steps the periods it owes only while they fit in this
+MAX_OWED = 50  # periods owed at most (50 ms at 1 kHz); beyond, the motion lags real time (counted)
 
 
 class Deadlines:
     """Fixed-rate schedule with measurement (seconds)."""
 
-    def __init__(self, period: float, busy_wait: float, window: int = WINDOW) -> None:
+    def __init__(self, period: float, busy_wait: float, window: int = WINDOW, catch_up: bool = True) -> None:
         self.period = period
+        # catch_up False: one step a cycle, owed periods dropped (a driven arm: a command must not
+        # move faster than the joint limits allow in one period to make up for lost time)
+        self.catch_up = catch_up
         self.busy_wait = busy_wait
         self.next = time.perf_counter()
         self._lateness = np.full(window, np.nan)  # s, ring; filled now so RSS does not creep later
@@ -38,6 +43,9 @@ class Deadlines:
         self.between = True  # the loop is between two cycles (its work done, waiting for the next)
         self._idle = threading.Event()  # set while between cycles: other threads wait on it, not poll
         self._idle.set()
+        self.owed = 0  # periods the motion has not stepped yet (a deferred cycle, a missed deadline)
+        self.dropped = 0  # periods given up beyond MAX_OWED: the motion ran that much behind real time
+        self.step_cost = 0.0  # s, running mean of one step's work (the loop measures it)
 
     def wait(self) -> None:
         """Sleep until the next scheduled start."""
@@ -74,6 +82,33 @@ class Deadlines:
         self.skipped += behind
         self.next += behind * self.period
         return 1 + behind
+
+    def owe(self, periods: int) -> None:
+        """``periods`` more periods to step (the motion keeps real time); beyond MAX_OWED dropped."""
+        self.owed += periods
+        if self.owed > MAX_OWED:
+            self.dropped += self.owed - MAX_OWED
+            self.owed = MAX_OWED
+
+    def steps_now(self) -> int:
+        """How many owed periods this cycle steps: at least one, and more only while they fit in
+        ``STEP_BUDGET`` of its period after its (possibly late) start. Catching up a deferred cycle
+        in one go made a cycle that waited for a set do two or three steps' work in what was left
+        of its period: measured, most missed deadlines of the whole arm under load were those."""
+        if not self.catch_up:
+            self.dropped += max(0, self.owed - 1)
+            self.owed = 0
+            return 1
+        left = STEP_BUDGET * self.period - (time.perf_counter() - self.next)
+        n = 1 if self.step_cost <= 0.0 else int(left / self.step_cost)
+        n = max(1, min(self.owed, n))
+        self.owed -= n
+        return n
+
+    def stepped(self, steps: int, seconds: float) -> None:
+        """The work of ``steps`` steps took ``seconds``: the running mean of one step's cost."""
+        cost = seconds / max(steps, 1)
+        self.step_cost = cost if self.step_cost <= 0.0 else 0.95 * self.step_cost + 0.05 * cost
 
     def wait_quiet(self, need: float, max_wait: float = 0.003) -> None:
         """From another thread, before a long call that holds the GIL (``json.loads`` of a large
@@ -113,6 +148,8 @@ class Deadlines:
             "missed_fraction": self.missed / max(self.cycles, 1),
             "worst_lateness_ms": self.worst_lateness * 1e3,
             "lateness_ms_p99": _quantile(late, 0.99) * 1e3 if late.size else 0.0,
+            "owed_periods": float(self.owed),
+            "dropped_periods": float(self.dropped),
         }
 
     def stats(self) -> dict[str, float]:
@@ -126,6 +163,7 @@ class Deadlines:
             "missed_deadlines": int(self.missed),
             "missed_fraction": float(self.missed / max(self.cycles, 1)),
             "worst_lateness_us": float(self.worst_lateness * 1e6),
+            "dropped_periods": int(self.dropped),
             "lateness_us_median": float(np.median(lat)) if lat.size else 0.0,
             "lateness_us_p99": float(np.percentile(lat, 99)) if lat.size else 0.0,
             "period_jitter_us_median": float(np.median(jitter)),

@@ -37,6 +37,12 @@ from pipeline.protocol import JointState, ObstacleSet, Target
 LIVE_CLOCK = 3600.0  # s: a stamp this close to now is a live capture time, else a recorded one
 LATENCY_SAMPLES = 4096  # latencies kept for the median and p99
 QUEUE = 16  # raw obstacle sets waiting for the intake thread at most
+# what decoding holds the GIL for, measured on this machine under load: ``json.loads`` ~0.9 ms for
+# 37 kB, then the validation ~9 us an obstacle (within the move tolerance of its cached twin) to
+# ~30 us (a new shape). Each piece starts in a quiet window of the loop (``quiet``, in seconds): a
+# piece overlapping the loop's wake-up delays it by up to the GIL's switch interval.
+PARSE_S_PER_BYTE = 25e-9
+CHECK_S_PER_OBSTACLE = 9e-6
 
 
 class Ring:
@@ -77,7 +83,7 @@ class Intake:
         move_tolerance: float,
         max_set_age: float,
         realtime_priority: int = 0,
-        quiet: Callable[[int], None] | None = None,
+        quiet: Callable[[float], None] | None = None,
     ) -> None:
         self.robot = robot
         self._apply_set = apply_set
@@ -85,7 +91,7 @@ class Intake:
         self.move_tolerance = move_tolerance
         self.max_set_age = max_set_age
         self.realtime_priority = realtime_priority
-        self.quiet = quiet  # called with a payload's size before it is parsed (GIL held meanwhile)
+        self.quiet = quiet  # waits for a quiet window of the loop this long (s) before a long piece
         self.lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -210,18 +216,16 @@ class Intake:
         # newer set is applied first, and the backlog waits for the next quiet moment
         while self._unchecked and not self._raw_sets:
             payload, _, key = self._unchecked.popleft()
-            if self.quiet is not None:
-                self.quiet(len(payload))
+            self._wait(PARSE_S_PER_BYTE * len(payload))
             try:
-                ObstacleSet.from_bytes(payload)
+                ObstacleSet.from_bytes(payload, pause=self._pause)
             except ProtocolError as exc:
                 self.reject(key, exc)
 
     def _take_set(self, payload: bytes, arrived: float, key: str, recovering: bool = False) -> None:
-        if self.quiet is not None:
-            self.quiet(len(payload))
+        self._wait(PARSE_S_PER_BYTE * len(payload))
         try:
-            msg = ObstacleSet.from_bytes(payload, self.cache, self.move_tolerance)
+            msg = ObstacleSet.from_bytes(payload, self.cache, self.move_tolerance, pause=self._pause)
         except ProtocolError as exc:
             self.reject(key, exc)
             return
@@ -240,6 +244,13 @@ class Intake:
                 )
             return
         self._apply_set(msg, latency, age)
+
+    def _wait(self, seconds: float) -> None:
+        if self.quiet is not None:
+            self.quiet(seconds)
+
+    def _pause(self, obstacles: int) -> None:
+        self._wait(CHECK_S_PER_OBSTACLE * obstacles)
 
     def forget(self, ids: set[str]) -> None:
         """Decode these ids afresh next time (no tolerance): used for obstacles left out of the

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from motion.avoidance import ObstacleArrays
+from motion.avoidance import ObstacleArrays, warm_up
 from motion.generator import Generator, GeneratorError
 from motion.robot.model import RobotError, load_robot
 from pipeline.bus import Bus
@@ -72,7 +72,6 @@ from pipeline.recording import Recording
 
 __all__ = ["DEFAULT_START_DEG", "MotionNode", "MotionNodeConfig"]
 
-PARSE_S_PER_BYTE = 25e-9  # json.loads of a set, measured on this machine under load (0.9 ms for 37 kB)
 KEEP_EVENTS = 100  # generator events kept (the list would grow with every set and target)
 # what applying holds the GIL for, 64 obstacles, this machine: a changed set ~0.6-0.9 ms (the generator
 # restacks and re-activates, the whole arm restacks its link pairs vectorised), a target ~0.3 ms, an
@@ -117,9 +116,9 @@ class MotionNode:
         self.intake = Intake(self.robot, self._apply_set, self._apply_target, move_tolerance=config.move_tolerance,
                              max_set_age=config.max_set_age,
                              realtime_priority=helper_priority,
-                             quiet=lambda n: self.deadlines.wait_quiet(n * PARSE_S_PER_BYTE))  # fmt: skip
+                             quiet=lambda s: self.deadlines.wait_quiet(s))  # fmt: skip
         self.claim = DriverClaim(bus)
-        self.deadlines = Deadlines(self.dt, config.busy_wait)
+        self.deadlines = Deadlines(self.dt, config.busy_wait, catch_up=not config.external)
         self.report = Report(self)
         self.reporter = Reporter(self, config.state_rate, realtime_priority=helper_priority)
         self.realtime = False
@@ -376,6 +375,7 @@ class MotionNode:
         self.gen.step()
         self.arm.clik.velocity(self.arm.q, self.gen.position, np.zeros(3))
         self.arm.warm()
+        warm_up()  # the obstacle checks' kernels: the first set would compile them on the loop's GIL
         self.report.publish()
         # what exists now (models, kernels, modules: most of the process) is never collected: a full
         # collection then scans only what messages create, not ~1e6 objects while holding the GIL
@@ -404,7 +404,7 @@ class MotionNode:
     def _loop(self, stop: threading.Event) -> dict[str, Any]:  # the 1 kHz loop: one readable piece
         c, dl, rep = self.config, self.deadlines, self.report
         record_every = max(1, round(c.rate / c.record_rate)) if self.rec.enabled else 0
-        steps, behind, cycle = 1, 0, 0
+        cycle, dl.owed = 0, 1
         end = None if c.duration is None else time.monotonic() + c.duration
         reached_since: float | None = None
         dl.next = time.perf_counter()
@@ -418,8 +418,9 @@ class MotionNode:
                     if c.external:
                         self._watch_gap(now)
                     self._update_mode(now)
-                    self._drive(steps + behind)
-                    behind = 0
+                    n, t = dl.steps_now(), time.perf_counter()
+                    self._drive(n)
+                    dl.stepped(n, time.perf_counter() - t)
                     # (measuring and the state: the reporter's thread, see pipeline.nodes.reporter)
                     if record_every and cycle % record_every == record_every // 2:
                         rep.record()
@@ -428,7 +429,6 @@ class MotionNode:
                 finally:
                     self.lock.release()
             else:  # the intake is applying a set: the command holds, the generator catches up next cycle
-                behind += steps
                 self.counts["deferred"] += 1
                 self.arm.defer()
             self._command()
@@ -439,7 +439,7 @@ class MotionNode:
                 reached_since = (reached_since or now) if self.status == "reached" else None
                 if reached_since is not None and now - reached_since > 0.2:
                     break
-            steps = dl.done()
+            dl.owe(dl.done())
         self.reporter.close()  # (the last state below is the final one)
         if self.claim.lost.is_set():
             self.report.set_status("error", f"another motion node drives this prefix ({self.claim.rival})")

@@ -240,6 +240,7 @@ class ObstacleSet:
         payload: bytes | str,
         cache: dict[str, tuple[Any, Obstacle]] | None = None,
         tolerance: float = 0.0,
+        pause: Callable[[int], None] | None = None,
     ) -> ObstacleSet:
         """Decode and validate.
 
@@ -248,7 +249,10 @@ class ObstacleSet:
         metres of it (centre, semi-axes, quaternion components scaled by the largest semi-axis;
         ``m``, ``gain``, ``eta`` and the keys unchanged): perception noise then costs neither a shape
         construction nor a re-activation. The kept obstacle stays the reference, so slow drift
-        still exceeds the tolerance eventually and comes through."""
+        still exceeds the tolerance eventually and comes through.
+
+        ``pause(n)``, when given, is called between parsing and validating the ``n`` obstacles: a
+        real-time receiver waits there for a moment when the validation does not delay its loop."""
         k = cls.KIND
         d = load(payload, k)
         check_keys(k, d, ProtocolError, cls.FIELDS, {"schema", "seq", "obstacles"})
@@ -263,6 +267,8 @@ class ObstacleSet:
                 field="obstacles",
                 reason="length",
             )
+        if pause is not None:
+            pause(len(raw))
         built, wire = [], []
         hits: list[tuple[Any, Obstacle] | None] = [None] * len(raw)
         if cache:

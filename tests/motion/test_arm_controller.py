@@ -96,11 +96,12 @@ def test_an_obstacle_appearing_on_a_link_only_lets_it_get_out():
     assert all(b >= a - 1e-12 or b > 0 for a, b in zip([before] + least[:-1], least))  # never deeper
 
 
+@pytest.mark.parametrize("moving", [2, 5])
 @pytest.mark.parametrize("seed", range(6))
-def test_a_set_moving_some_obstacles_equals_moving_them_one_by_one(seed):
+def test_a_set_moving_some_obstacles_equals_moving_them_one_by_one(seed, moving):
     """``set_obstacles`` with the same ids (live perception's usual set) re-activates only the
     moved obstacles' link pairs, as ``update_obstacle`` on each moved id does: the cycles after it
-    are the same, and safe."""
+    are the same, and safe; with more than a few moved (the rows restacked) too."""
     lwr = load_robot("lwr4plus")
     q0 = np.radians([-30, 70, 0, -80, 0, 30, 0])
     rng = np.random.default_rng(seed)
@@ -120,9 +121,9 @@ def test_a_set_moving_some_obstacles_equals_moving_them_one_by_one(seed):
         a.step(), b.step()
     moved = [
         Obstacle(o.id, Superellipsoid(o.shape.center + [0.0, 0.0, 0.01], o.shape.semi_axes))
-        for o in obstacles[:2]
+        for o in obstacles[:moving]
     ]
-    assert a.set_obstacles(moved + obstacles[2:])["moved"] == ["b0", "b1"]
+    assert a.set_obstacles(moved + obstacles[moving:])["moved"] == [o.id for o in moved]
     for o in moved:
         b.update_obstacle(o)
     for _ in range(300):

@@ -6,8 +6,13 @@ from pathlib import Path
 
 import pytest
 
+from perception.cloud import grid_depth, rays, valid_mask
+from perception.frames import open_dataset
+from perception.geometry import invert
 from perception.perceive import warm_up
 from perception.synthetic import paper_scene, touching_scene, write_dataset
+from perception.table import TableConfig, find_table
+from perception.workspace import Workspace
 
 REPO = Path(__file__).resolve().parents[2]
 UOIS = REPO / "data" / "datasets" / "uois-tabletop"
@@ -16,6 +21,20 @@ UOIS = REPO / "data" / "datasets" / "uois-tabletop"
 @pytest.fixture(scope="session", autouse=True)
 def _compiled() -> None:
     warm_up()  # numba kernels: compiled once (cached on disk), not inside a timed test
+
+
+@pytest.fixture(scope="session")
+def uois_classify_args() -> tuple[object, ...]:
+    """:func:`perception.workspace.classify`'s arguments for the first bundled uois frame (a real
+    table: every class), grazing test included."""
+    frame = open_dataset(UOIS).read(0)
+    intr = frame.intrinsics
+    z = grid_depth(frame.depth)
+    valid = valid_mask(z, 0.15, 3.0)
+    table = find_table(z, valid, intr, 1, None, TableConfig(), slab_band=0.012, slab_grow=0.03)
+    fu, fv = rays(intr)
+    grazing = (2.0 / intr.fx, 2.0 / intr.fy, 6.0)
+    return (z, valid, fu, fv, invert(table.T_camera_table), Workspace.reach(), table, 0.012, 0.03, grazing)
 
 
 @pytest.fixture(scope="session")

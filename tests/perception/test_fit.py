@@ -312,3 +312,117 @@ def test_the_fit_arrays_are_those_of_the_plain_numpy_construction(dtype) -> None
         lo, hi = node.local.min(axis=0), node.local.max(axis=0)
         assert node.box == box_volume(lo, hi, 0.01)
         nodes += node.children or []
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_compiled_tree_is_the_reference_tree(seed: int) -> None:
+    """perception.cut_tree (the fit's compiled tree, speed pass 5) grows and routes exactly as
+    perception.tree's Python reference: the same leaves in the same order, the same ids in each,
+    the same root box; every point in exactly one leaf."""
+    from perception.cut_tree import split_and_route
+    from perception.hulls import footprint_yaw
+    from perception.scaling import yawed
+    from perception.tree import FOOTPRINT_CELL, Splitting, grow_tree, route
+
+    rng = np.random.default_rng(seed)
+    blobs = [
+        _box_surface(rng.uniform(0.02, 0.2, 3), [*rng.uniform(-0.2, 0.2, 2), 0], 300, rng, rng.uniform(0, 3))
+        for _ in range(rng.integers(1, 4))
+    ]
+    pts = np.vstack(blobs).astype(np.float32 if seed % 2 else np.float64)
+    search = pts[rng.integers(0, len(pts), 500)].astype(np.float64)
+    split = Splitting(8, [2, 3, 6, 4, 6][seed], 0.01, 0.02, 0.7)
+    root = grow_tree(search, split)
+    want = route(root, pts)
+    yaw = footprint_yaw(search, FOOTPRINT_CELL)
+    assert yaw == root.yaw
+    args = (split.min_count, split.max_parts, split.floor, split.min_extent, split.split_ratio)
+    grouped, bounds, box = split_and_route(yawed(search, yaw)[0], yaw, pts, *args)
+    assert box == root.box and len(bounds) - 1 == len(want)
+    for k, (_, ids) in enumerate(want):
+        np.testing.assert_array_equal(grouped[bounds[k] : bounds[k + 1]], ids)
+    assert sorted(grouped.tolist()) == list(range(len(pts)))
+
+
+@pytest.mark.parametrize("size", [(0.12, 0.05, 0.2), (0.12, 0.08, 0.003)])  # a box; a plate in one slab
+def test_the_compiled_leaf_shape_is_the_hull_and_best_shape_one(size) -> None:
+    """perception.fit_kernels.fit_leaves' shape of a part is the one of the public steps it fuses:
+    the slab hulls of its points and fill, the better of two yaws (the search's and the
+    footprint's), the smallest containing exponent, the scale with the margin; and it contains
+    every point of the part with the margin."""
+    from perception.fit_kernels import fit_leaves
+    from perception.geometry import polygon_min_area_yaw
+    from perception.hulls import hulls_and_footprint
+    from perception.scaling import best_shape, volume_factors
+
+    rng = np.random.default_rng(5)
+    pts = _box_surface(size, [0.1, -0.05, 0], 2000, rng, 0.4).astype(np.float32)
+    fill = _box_surface(size, [0.1, -0.05, 0], 100, rng, 0.4)
+    ids = np.arange(len(pts))
+    exps = (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)
+    margin, yaw = 0.05, 0.1
+    rows, counts = fit_leaves(
+        pts, len(pts), ids, np.array([0, len(pts)]), fill, np.array([0, len(fill)]),
+        np.ones(len(fill), dtype=bool), yaw, 0.004, 0.001, 0.02, 0.005, np.asarray(exps),
+        volume_factors(exps), margin, 1.25, 2,
+    )  # fmt: skip
+    verts, foot = hulls_and_footprint(pts, 0.004, ids=ids, extra=fill)
+    yaws = np.array([yaw, polygon_min_area_yaw(foot)])
+    k, mid, half, e, worst, _ = best_shape(verts, yaws, 0.005, exps)
+    scale = max(worst * (1 + margin) * (1 + 1e-9), 1e-9)
+    row = rows[0]
+    assert counts[0].tolist() == [len(pts), len(fill)] and row[10] == len(verts)
+    assert (row[0], int(row[7]), row[8]) == (yaws[k], e, scale)
+    np.testing.assert_array_equal(row[1:4], mid)
+    np.testing.assert_array_equal(row[4:7], np.maximum(half * scale, 0.005))
+    c, s = np.cos(row[0]), np.sin(row[0])
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shape = Superellipsoid(R @ row[1:4], row[4:7], exps[int(row[7])], R)
+    assert np.all(shape.level(pts.astype(np.float64)) * (1 + margin) <= 1.0)
+
+
+def test_the_table_exponents_take_the_same_levels_as_the_general_path() -> None:
+    """The levels of the usual exponents (scaling's products in registers) are bit for bit those
+    of the general path (taken when an exponent is off the table)."""
+    from perception.scaling import part_levels
+
+    rng = np.random.default_rng(2)
+    verts = rng.normal(0, 0.1, (300, 3))
+    usual = (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)
+    mid, half, worst = part_levels(verts, 0.3, 0.005, usual)
+    mid2, half2, worst2 = part_levels(verts, 0.3, 0.005, (*usual, 2.5))
+    np.testing.assert_array_equal(worst, worst2[:-1])
+    np.testing.assert_array_equal(mid, mid2)
+
+
+def test_take_core_is_the_gather_then_the_scatter() -> None:
+    from perception.fit_kernels import take_core
+
+    rng = np.random.default_rng(4)
+    codes = rng.integers(0, 4, 1000).astype(np.uint8)
+    for pixels in (rng.choice(1000, 300, replace=False), np.flatnonzero(codes == 2), np.arange(0)):
+        want_codes = codes.copy()
+        want = want_codes[pixels] == 2
+        want_codes[pixels] = 7
+        core, plain = take_core(codes, pixels.astype(np.intp), 2, 7)
+        np.testing.assert_array_equal(core, want)
+        np.testing.assert_array_equal(codes, want_codes)
+        assert plain == (want.all() or not want.any())
+
+
+def test_the_packed_sort_orders_sort_every_axis() -> None:
+    """perception.cut_tree.sort_orders sorts each axis as argsort does (ties, negative zeros, keys
+    equal but in their dropped low bits included)."""
+    from perception.cut_tree import sort_orders
+
+    rng = np.random.default_rng(8)
+    local = rng.normal(0, 0.1, (800, 3))
+    local[::5, 2] = 0.0
+    local[1::9, 2] = -0.0
+    local[::7, 0] = 0.25 + np.arange(len(local[::7])) * 2.0**-50  # differ in the low bits only
+    local[2::7, 1] = -local[2::7, 1]
+    for pts in (local, local[:1], local[:2], local[::-1].copy()):
+        orders = sort_orders(pts)
+        for d in range(3):
+            assert sorted(orders[d].tolist()) == list(range(len(pts)))
+            np.testing.assert_array_equal(pts[orders[d], d], np.sort(pts[:, d]))

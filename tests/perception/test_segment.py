@@ -1,5 +1,6 @@
 """Segmentation kernels: depth-aware labelling against SciPy's, pixel grouping, the above-table
-mask with its flying-pixel filter, and the footprint split."""
+mask with its flying-pixel filter, the footprint split, and the classification pass that labels
+and lists as the separate steps do."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from scipy import ndimage
 
 from perception.footprint import split_footprint
 from perception.frames import Intrinsics
+from perception.grow import grow
 from perception.segment import SegmentConfig, label_grid, object_mask, segment
+from perception.workspace import BAND, CANDIDATE, GRAZING, SUPPORT, classify, classify_segments
 
 EIGHT = np.ones((3, 3), dtype=int)
 
@@ -74,3 +77,42 @@ def test_footprint_split_separates_only_what_stands_apart() -> None:
         np.vstack([a, b[:10]]).astype(np.float32), 0.01, 50
     )  # too few: joins the largest
     assert np.all(crumbs == 0)
+
+
+def test_the_classification_pass_labels_and_lists_as_the_separate_steps_do(
+    uois_classify_args: tuple[object, ...],
+) -> None:
+    """classify_segments (labels and lists made while the codes are swept) gives what classify,
+    segment over the CANDIDATE mask and the growth finding its pixels in the codes give, on a
+    real frame (with a table: BAND pixels; with flying pixels: GRAZING ones)."""
+    *args, grazing = uois_classify_args
+    z = args[0]
+    config = SegmentConfig()
+    codes, labelled = classify_segments(*args, grazing, (config.jump_abs, config.jump_rel))
+    assert np.array_equal(codes, classify(*args, grazing))
+    flat = codes.reshape(-1)
+    assert np.array_equal(labelled.grazing, np.flatnonzero(flat == GRAZING)) and len(labelled.grazing) > 0
+    assert np.array_equal(labelled.band, np.flatnonzero(flat == BAND)) and len(labelled.band) > 0
+    ref = segment(codes == CANDIDATE, z, config)
+    got = labelled.segments
+    for a, b in (
+        (got.labels, ref.labels),
+        (got.counts, ref.counts),
+        (got.order, ref.order),
+        (got.starts, ref.starts),
+    ):
+        assert np.array_equal(a, b)
+    small = got.counts[1:] < config.min_pixels
+    codes_a, codes_b = codes.copy(), codes.copy()
+    listed = (labelled.grazing, labelled.band)
+    grown_a = grow(got, small, codes_a, GRAZING, BAND, SUPPORT, z, listed=listed, label_code=CANDIDATE)
+    grown_b = grow(ref, small, codes_b, GRAZING, BAND, SUPPORT, z, label_code=CANDIDATE)
+    assert np.array_equal(codes_a, codes_b)
+    (sa, left_a, at_a), (sb, left_b, at_b) = grown_a, grown_b
+    assert np.array_equal(sa.labels, sb.labels) and np.array_equal(sa.order, sb.order)
+    assert (
+        np.array_equal(sa.counts, sb.counts) and np.array_equal(left_a, left_b) and np.array_equal(at_a, at_b)
+    )
+    assert sa.counts.sum() > got.counts[1:][~small].sum()  # it grew over loose and band pixels
+    # the band pixels left BAND are those a component took, the others became SUPPORT
+    assert (sa.labels[codes_a == BAND] > 0).all()

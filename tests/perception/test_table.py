@@ -1,13 +1,13 @@
 """Table detection on a rendered two-plane scene (floor and table): plane search, refinement,
-the choice of the supporting plane, and the slab."""
+the choice of the supporting plane, the slab, and the region's inlier mask."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from perception.cloud import pixel_points, valid_mask
+from perception.cloud import pixel_points, rays, valid_mask
 from perception.frames import Intrinsics
-from perception.table import Plane, TableConfig, find_table, ransac_planes, refine_plane
+from perception.table import Plane, TableConfig, find_table, plane_inliers, ransac_planes, refine_plane
 
 INTR = Intrinsics(160, 120, 120.0, 120.0, 79.5, 59.5, 1000.0)
 
@@ -55,3 +55,19 @@ def test_the_table_is_the_highest_supported_plane() -> None:
     assert abs(table.plane.offset - height) < 1e-4 and table.plane.normal @ up > 0.9999
     assert table.candidates == 2 and table.slab.exponent == 2.0
     assert abs(table.slab.center[2] + 0.1) < 1e-9  # slab centre 0.1 m below the top
+
+
+def test_plane_inliers_are_the_height_grid_band_on_every_gth_pixel() -> None:
+    """The compiled inlier mask of the table region is the float32 height test, pixel for pixel."""
+    z, up, height = _scene()
+    valid = valid_mask(z, 0.15, 3.0)
+    fu, fv = rays(INTR)
+    rng = np.random.default_rng(3)
+    noisy = (z + rng.normal(0.0, 0.004, z.shape)).astype(np.float32)  # many pixels near the band's edge
+    plane = Plane(up, height)
+    for g in (1, 2, 3):
+        heights = plane.height_grid(noisy[::g, ::g], fu[::g], fv[::g])
+        want = valid[::g, ::g] & (np.abs(heights) < np.float32(0.01))
+        got = plane_inliers(noisy, valid, fu, fv, g, plane, 0.01)
+        assert got.dtype == np.uint8 and np.array_equal(got.view(bool), want)
+        assert 0 < want.sum() < want.size

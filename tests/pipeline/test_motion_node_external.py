@@ -53,7 +53,14 @@ def test_no_target_commands_the_measured_state_then_an_empty_set_starts(ports, p
         q = np.array([c.positions for c in moved])
         first = np.argmax(np.any(q != OFFSET_Q, axis=1))
         steps = np.abs(np.diff(q[first - 1 :], axis=0))
-        assert np.all(steps <= VMAX * 0.001 * 1.05 + 1e-9), "a command moved a joint faster than its limit"
+        # a command against the one published just before it (consecutive seq: the test's own
+        # subscriber may lose a few under load, and a step over a lost one spans several periods)
+        seq = np.array([c.seq for c in moved[first - 1 :]])
+        next_one = np.diff(seq) == 1
+        assert next_one.mean() > 0.9, "the driver lost more than 10 % of the commands"
+        assert np.all(steps[next_one] <= VMAX * 0.001 * 1.05 + 1e-9), (
+            "a command moved a joint faster than its limit"
+        )
         assert np.max(np.abs(q[first] - OFFSET_Q)) < 0.005  # no jump at the start
         assert np.linalg.norm(moved[-1].positions - OFFSET_Q) > 0.01  # and it does move
         code, _, err = procs.stop(motion)

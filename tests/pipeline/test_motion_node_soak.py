@@ -20,9 +20,8 @@ from node_peer import TARGET, Peer, motion_argv
 pytestmark = pytest.mark.serial  # real-time figures: run alone (Makefile)
 
 SOAK = float(os.environ.get("PPC_SOAK_SECONDS", "60"))
-# memory, set rate and safety are asserted; the < 1 % deadline goal is a known shortfall on this
-# 2-core machine (issue 14 stays open): a miss of it is reported as an expected failure with the
-# figure, not as a pass. The whole-arm soak is shorter to keep `make test` within its budget.
+# memory, set rate, safety and the < 1 % deadline goal are asserted in both modes; the whole-arm
+# soak is shorter to keep `make test` within its budget.
 SOAK_SECONDS = {"tool": SOAK, "arm": SOAK / 4}
 WARMUP = 10.0  # s before the first measurement (imports, numba, first sets)
 
@@ -111,9 +110,7 @@ def test_soak_flat_memory_and_deadlines(ports, procs, avoid: str) -> None:
         assert sets > 0.9 * 100 * seconds, figures  # (almost) every set applied
         assert not summary["penetrated"]
         assert time.monotonic() - t0 > seconds
-        if missed >= 0.01 * cycles:  # the goal; not met reliably on this 2-core machine (issue 14 open)
-            pct = figures["missed_percent"]
-            pytest.xfail(f"known, issue 14 open: {avoid} mode missed {pct:.2f} % of deadlines (goal < 1 %)")
+        assert missed < 0.01 * cycles, figures  # the goal: < 1 % of the 1 kHz deadlines missed
     finally:
         stop.set()
         peer.close()
