@@ -174,8 +174,16 @@ class Bus:
                 self._declared.append(pub)
             return pub
 
-    def put(self, key: str, payload: bytes) -> None:
-        self.publisher(key).put(payload)
+    def put(self, key: str, payload: bytes, *, block: bool = False) -> None:
+        """Publish ``payload`` on ``key``. By default through the key's publisher, which drops the
+        sample when Zenoh's queue is full (the newest matters, not each one); ``block``: wait for
+        room instead, so that every sample of a burst is sent (a client counting each message)."""
+        if block:
+            import zenoh
+
+            self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        else:
+            self.publisher(key).put(payload)
 
     def wait_subscribed(self, key: str, timeout: float = 10.0) -> bool:
         """Block until some subscriber matches ``key`` (True) or ``timeout`` seconds pass (False).

@@ -149,7 +149,7 @@ def test_plain_client_malformed_messages_restart_and_safe_stop(ports, procs) -> 
             bad.append(raw)
         assert peer.bus.wait_subscribed("ppc/obstacles", 10)
         for i, raw in enumerate(bad):
-            peer.bus.put("ppc/target" if i % 10 == 9 else "ppc/obstacles", raw)
+            peer.bus.put("ppc/target" if i % 10 == 9 else "ppc/obstacles", raw, block=True)
             time.sleep(0.002)
         st = peer.wait_state(lambda s: s.rejected >= 100, publish=(TABLE, BOX))
         assert st.rejected == 100

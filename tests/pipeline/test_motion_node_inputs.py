@@ -56,16 +56,16 @@ def test_out_of_range_and_malformed_sets_are_counted_while_moving(ports, procs) 
     try:
         peer.wait_state(lambda s: s.status == "moving", publish=(TABLE, BOX, ONE))
         for i, (extra, raw, _) in enumerate(CASES):
-            peer.bus.put("ppc/obstacles", _set(1000 + i, extra, raw))
+            peer.bus.put("ppc/obstacles", _set(1000 + i, extra, raw), block=True)
             time.sleep(0.03)
             peer.publish(TABLE, BOX, ONE)
         # the current obstacles again with `true` where a number equal to it (1) was: never reused
         cached = json.loads(ObstacleSet((TABLE, BOX, ONE), seq=2000).to_bytes(clock=time.time))
         assert cached["obstacles"][2]["m"] == 1 and cached["obstacles"][2]["gain"] == 1
         cached["obstacles"][2]["m"] = True
-        peer.bus.put("ppc/obstacles", json.dumps(cached).encode())
-        peer.bus.put("ppc/obstacles", b'{"schema": 1, "seq": 1e999, "obstacles": []}')
-        peer.bus.put("ppc/obstacles", f'{{"schema": 1, "seq": {BIG}, "obstacles": []}}'.encode())
+        peer.bus.put("ppc/obstacles", json.dumps(cached).encode(), block=True)
+        peer.bus.put("ppc/obstacles", b'{"schema": 1, "seq": 1e999, "obstacles": []}', block=True)
+        peer.bus.put("ppc/obstacles", f'{{"schema": 1, "seq": {BIG}, "obstacles": []}}'.encode(), block=True)
         expected: dict[str, int] = {}
         for _, _, reason in CASES:
             expected[reason] = expected.get(reason, 0) + 1

@@ -77,7 +77,7 @@ def test_random_sets_across_the_ranges(ports, procs) -> None:
                 ObstacleSet.from_bytes(msg)
             except ProtocolError:
                 sent["rejected"] += 1
-            peer.bus.put("ppc/obstacles", msg.encode())
+            peer.bus.put("ppc/obstacles", msg.encode(), block=True)
             sent["n"] += 1
             time.sleep(0.01)  # 100 sets/s: the rate the node sustains without shedding (docs/protocol.md)
 
