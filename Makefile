@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml | system-deps
 	$(PY) -m pip install -q -e '.[test,realsense]'
 	$(VENV)/bin/rerun analytics disable >/dev/null 2>&1 || true
 	@# compile the numba kernels once (cached beside the sources), not inside a timed test or run
-	$(PY) -c "from perception.perceive import warm_up; warm_up(); import motion.generator as g; g.Generator([0, 0, 0], [1, 0, 0]).step(); import motion.avoidance as a; a.warm_up()"
+	$(PY) -c "from perception.warm import warm_up; warm_up(); import motion.generator as g; g.Generator([0, 0, 0], [1, 0, 0]).step(); import motion.avoidance as a; a.warm_up()"
 	touch $(STAMP)
 
 setup: system-deps $(STAMP)

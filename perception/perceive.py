@@ -40,7 +40,7 @@ from perception.clusters import Cluster, ClusterOptions, FrameState, components,
 from perception.errors import ConfigError, FrameError
 from perception.fit import FitConfig
 from perception.fit_frame import fit_clusters, noise_obstacles
-from perception.frames import Intrinsics, RGBDFrame
+from perception.frames import RGBDFrame
 from perception.full_res import full_resolution
 from perception.geometry import invert
 from perception.result import (
@@ -80,7 +80,6 @@ __all__ = [
     "perceive_frame",
     "to_frame",
     "verify_coverage",
-    "warm_up",
 ]
 
 RobotMask = Callable[[NDArray[np.float32]], NDArray[np.bool_]]
@@ -387,18 +386,3 @@ class Perceiver:
                 self.next_id += 1
         result.relabel(mapping)
         result.objects.sort(key=lambda o: (o.object_id, o.part))
-
-
-def warm_up() -> None:
-    """Compile (or load from the cache) every numba kernel of the pipeline for the argument types a
-    real frame gives them, by perceiving a small rendered frame: a camera 0.8 m straight above a
-    table, off its axis a 6 cm high L-shaped block (resting on the table, seen from an angle,
-    split in two)."""
-    intr = Intrinsics(96, 72, 70.0, 70.0, 47.5, 35.5, 1000.0)
-    depth = np.full((intr.height, intr.width), 0.8, dtype=np.float32)
-    depth[8:14, 56:88] = depth[8:40, 56:62] = 0.74
-    T = np.diag([1.0, -1.0, -1.0, 1.0])  # camera z down the base's -z
-    T[2, 3] = 0.8
-    result = Perceiver().perceive(RGBDFrame(depth, intr, None, T, name="warm-up"))
-    containment(result)
-    verify_coverage(result)

@@ -40,6 +40,10 @@ class Plane:
     normal: NDArray[np.float64]
     offset: float
 
+    def __post_init__(self) -> None:
+        # one layout for the kernels (a column of an eigenvector matrix is strided: another compile)
+        object.__setattr__(self, "normal", np.ascontiguousarray(self.normal, dtype=np.float64))
+
     def height(self, points: NDArray[np.floating]) -> NDArray[np.floating]:
         """Heights (...) of points (..., 3), camera frame."""
         n = self.normal.astype(points.dtype)

@@ -128,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
     """Perceive every frame; see the module docstring for the exit codes."""
     from perception.errors import PerceptionError
     from perception.frames import open_dataset
-    from perception.perceive import Perceiver, warm_up
+    from perception.perceive import Perceiver
+    from perception.warm import warm_up
 
     def err(msg: str) -> None:
         print(f"ppc perceive: {msg}", file=sys.stderr, flush=True)

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     node = None
     try:
-        from perception.perceive import warm_up
+        from perception.warm import warm_up
 
         warm_up()  # compile the numba kernels before the first frame is due
         node = PerceptionNode(bus, recording, config)

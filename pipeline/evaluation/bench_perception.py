@@ -298,8 +298,9 @@ def dbscan(r: Run, config: Any, runs: int) -> None:
 
 def main(argv: list[str] | argparse.Namespace | None = None) -> int:
     """Run the benchmark and print the figures; returns 0."""
-    from perception.perceive import PerceptionConfig, warm_up
+    from perception.perceive import PerceptionConfig
     from perception.synthetic import paper_scene, write_dataset
+    from perception.warm import warm_up
 
     args = options(argv)
     warm_up()

@@ -6,10 +6,10 @@ message's colour, camera pose (None when unknown), stamp (the capture time, Unix
 
 Warm-up (:func:`warm_up_live`). Perception's kernels are numba functions, compiled on their first
 call or loaded from numba's on-disk cache; that cache is keyed by each source file's time stamp,
-so a fresh checkout or any edit of a perception module empties it. ``perception.perceive.warm_up``
-covers the kernels of a small frame with a known pose and no colour. A live camera frame reaches
-some fifteen more (pose unknown: the table frame is estimated; colour; more objects, cut and
-partitioned; the robot's body removed at the joints). Compiled on the first live frame they took
+so a fresh checkout or any edit of a perception module empties it. ``perception.warm.warm_up``
+covers the kernels of a dataset's frames (an analytic scene, with and without its pose). A live
+camera frame reaches more: colour, the wire's decoding, the robot's body removed at the joints.
+Before either warm-up, compiled on the first live frame, the kernels took
 17-32 s here (2 cores, load 2-3; the same frame takes 0.02 s afterwards), and that frame's
 obstacle set carried the frame's capture stamp, so it reached the motion node 20-30 s old and was
 refused as stale. The node therefore perceives, before it subscribes to frames and declares

@@ -9,9 +9,9 @@ import pytest
 from perception.cloud import grid_depth, rays, valid_mask
 from perception.frames import open_dataset
 from perception.geometry import invert
-from perception.perceive import warm_up
 from perception.synthetic import paper_scene, touching_scene, write_dataset
 from perception.table import TableConfig, find_table
+from perception.warm import warm_up
 from perception.workspace import Workspace
 
 REPO = Path(__file__).resolve().parents[2]
