@@ -39,7 +39,7 @@ check: setup
 # perception fits on one thread, the CPUs being the workers'), then the ones that measure real-time
 # behaviour alone: a deadline figure taken beside other tests would be theirs
 test: check
-	PPC_FIT_WORKERS=1 $(PY) -m pytest -q -n auto --dist loadfile -m "not serial"
+	PPC_PERCEPTION_WORKERS=1 $(PY) -m pytest -q -n auto --dist loadfile -m "not serial"
 	$(PY) -m pytest -q -m serial
 
 bench: setup

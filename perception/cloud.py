@@ -13,28 +13,17 @@ maps afresh on the next frame, so every frame pays a page fault per 4 kB page it
 virtual machine that was most of the cost of the pixel kernels (a 3.7 MB array: 2.4 ms of
 faults against 0.1 ms of work).
 
-**Threads.** The classification (perception.workspace) runs its rows on every numba thread
-(``prange``): each row reads its inputs and writes only its own output row, so the result does
-not depend on the thread count, bit for bit. The count is numba's: ``NUMBA_NUM_THREADS``
-(default: every core), or :func:`numba.set_num_threads` per calling thread; 1 runs it serially.
-Measured at 1280x720 on the 2-core machine (kernel alone): 4.3 ms serial, 2.3 ms on two threads
-with the second core free, no gain when another process holds it. The other per-pixel passes
-stay serial: as numba parallel kernels (validity, points, class counts, the row-block
-labelling, the footprint split, RANSAC scores) they were slower even with a free core (a
-parallel launch costs 60-80 us on ``workqueue``, the outlined loops lose optimisations: the
-footprint split 4x slower). The threading layer is numba's ``workqueue`` unless
-``NUMBA_THREADING_LAYER`` names another: it needs nothing installed, survives a fork and does not
-spin-wait (GNU OpenMP, numba's default pick here, spins: the classification ran 4x slower than
-serial on the loaded machine). It must not be entered by two threads at once, so every call of
-a parallel kernel holds :data:`PARALLEL` (a lock).
+**Threads.** No kernel here is a numba parallel one: the classification and the fit share out
+their work on the process's thread pool (perception.classify, perception.pool). As numba parallel
+kernels (``prange``) the per-pixel passes were slower or no faster on this 2-core machine (a
+launch costs 60-80 us on ``workqueue``, the outlined loops lose optimisations: the footprint split
+4x slower; OpenMP spin-waits; ``workqueue`` woke both workers onto one core for streaks of calls).
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
 import sys
-import threading
 from functools import cache, lru_cache
 
 import numba
@@ -42,10 +31,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.frames import Intrinsics
-
-if "NUMBA_THREADING_LAYER" not in os.environ:  # see the module docstring (Threads)
-    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]  # (set at run time)
-PARALLEL = threading.Lock()  # held around every parallel kernel's call (workqueue: one caller at a time)
 
 
 @cache

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid
+from perception.classify import Labelled
 from perception.cloud import flat_points, rays
 from perception.fit_kernels import near_centres
 from perception.footprint import split_components
@@ -19,7 +20,7 @@ from perception.geometry import in_convex_hull, invert
 from perception.grow import grow, move_components, nearest_component, stats
 from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
-from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT, Labelled
+from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
 
 
 @dataclass(frozen=True)

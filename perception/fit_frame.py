@@ -4,7 +4,7 @@ fit stage).
 A cluster with a box (few points) gets :func:`perception.fit.fit_box`; the others
 :func:`perception.fit.fit_object` (standing ones with their hidden back and bottom, carved where
 the camera saw through). The searched objects are fitted on ``workers`` threads
-(:mod:`perception.fit_pool`), the boxes built on the calling thread meanwhile; the obstacles are
+(:mod:`perception.pool`), the boxes built on the calling thread meanwhile; the obstacles are
 assembled in cluster order, so the output is the same whatever the worker count. Containment is the
 fit's own (perception.fit's docstring): nothing here changes a shape but its frame (rigid).
 """
@@ -23,8 +23,8 @@ from perception.cloud import seen_through
 from perception.clusters import Cluster, FrameState
 from perception.fit import FitConfig, FittedPart, ObjectFit, box_shapes, fit_object
 from perception.fit_kernels import take_core
-from perception.fit_pool import default_workers, run_ordered
 from perception.geometry import invert
+from perception.pool import default_workers, run_ordered
 from perception.result import PerceivedObstacle, obstacle_id
 from perception.workspace import CANDIDATE, OBJECT
 
@@ -77,7 +77,7 @@ def fit_clusters(
     """Superellipsoids around every cluster, in the base frame (obstacles in cluster order, an
     object's parts in its fit's order), and each cluster's fit time (ms; 0 for a box); its pixels
     marked OBJECT. The searched objects are fitted on ``workers`` threads (0: the default,
-    perception.fit_pool), the boxes built on this thread meanwhile."""
+    perception.pool), the boxes built on this thread meanwhile."""
     T_base_fit = f.T_base_camera @ f.T_camera_fit
     cam_in_fit = invert(f.T_camera_fit)[:3, 3]
     free_cfg = replace(fit_config, extend_to_table=False, hidden_depth=False)

@@ -4,7 +4,7 @@ A large frame (more than ``PerceptionConfig.grid_pixels`` pixels) is segmented a
 s-th pixel; this pass then makes the contract hold for **every** pixel of the image:
 
 1. every full-resolution pixel is classified by the grid's own rules
-   (:func:`perception.workspace.classify` on the full depth: workspace box, support, band, slab);
+   (:func:`perception.classify.classify` on the full depth: workspace box, support, band, slab);
    a grid-aligned pixel (row and column multiples of s) *is* a grid pixel and takes its final class
    and owner; a BAND pixel is SUPPORT (it passed the slab's own level test: inside the slab);
 2. one compiled pass over the other CANDIDATE pixels: each is tested against the obstacles owning
@@ -42,13 +42,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid, levels
+from perception.classify import classify
 from perception.cloud import flat_points, rays, valid_mask
 from perception.clusters import Cluster, ClusterOptions, FrameState, cube_boxes
 from perception.fit import fit_box
 from perception.frames import Intrinsics, RGBDFrame
 from perception.geometry import invert
 from perception.result import Grid, PerceivedObstacle, PerceptionResult, to_frame
-from perception.workspace import CANDIDATE, NOISE, OBJECT, ROBOT, Workspace, classify
+from perception.workspace import CANDIDATE, NOISE, OBJECT, ROBOT, Workspace
 
 MAX_GROW = 0.005  # m: a part grows by at most this on its largest semi-axis (a quarter of a 2 cm gap)
 
@@ -136,7 +137,7 @@ def _top_up(
     candidates that are not grid pixels (flat index) with their owner: g > 0 inside a shape of
     group g (cluster 1..K, noise box K+1..), 0 inside the slab, -1 - c pending, c the cluster that
     may grow to take it (0: none). (The classification itself is the vectorised
-    :func:`perception.workspace.classify`: a fused branchy pass was slower.)"""
+    :func:`perception.classify.classify`: a fused branchy pass was slower.)"""
     h, w = z.shape
     hg, wg = gcodes.shape
     jump_abs, jump_rel = jump

@@ -8,7 +8,7 @@ flying pixel joins the object it borders and a support-band pixel the object who
 is (at most 3 pixels out, not the table's noise). The small components (noise candidates) are
 grown over too: a piece that touches a larger component is part of it, and only what is left,
 isolated, can be noise. Numba kernels, linear in the pixels grown over: the loose and band pixels
-come listed (perception.workspace.classify_segments) and the search tells them by their codes, so
+come listed (perception.classify.classify_segments) and the search tells them by their codes, so
 the image is not swept (the sweep and its image-sized scratch were most of the stage's cost).
 """
 
@@ -259,7 +259,7 @@ def grow(
     without limit, then the ``band_code`` pixels (an object's bottom rim on the support) at most
     ``band_steps`` away; the band pixels no component took are set to ``rest_code`` in ``codes``.
     ``listed``: the flat indices (raster order) of the loose and the band pixels when known
-    (:func:`perception.workspace.classify_segments`), else found in ``codes``; ``label_code``:
+    (:func:`perception.classify.classify_segments`), else found in ``codes``; ``label_code``:
     the code of the labelled pixels. Returns the grown
     components (small ones empty) and the loose pixels left over (isolated): their mask and their
     flat indices in raster order. Linear in the pixels grown over: no sweep of the image.

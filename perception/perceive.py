@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motion.validation import integer, number
+from perception.classify import classify, classify_segments
 from perception.cloud import flat_points, grid_depth, keep_freed_memory, rays, valid_mask
 from perception.clusters import Cluster, ClusterOptions, FrameState, components, cover_noise
 from perception.errors import ConfigError, FrameError
@@ -65,8 +66,6 @@ from perception.workspace import (
     SUPPORT,
     Coverage,
     Workspace,
-    classify,
-    classify_segments,
     count_classes,
 )
 
@@ -109,7 +108,7 @@ class PerceptionConfig:
     fit: FitConfig = field(default_factory=FitConfig)
     track_distance: float = 0.06  # m, an object within this of a tracked one keeps its id
     track_keep: int = 5  # frames an unseen object keeps its id
-    fit_workers: int = 0  # threads fitting a frame's objects; 0: $PPC_FIT_WORKERS, else one per CPU
+    workers: int = 0  # threads classifying a large frame and fitting its objects; 0: $PPC_PERCEPTION_WORKERS, else one per CPU
 
     def __post_init__(self) -> None:
         integer("stride", self.stride, ConfigError, minimum=1)
@@ -117,7 +116,7 @@ class PerceptionConfig:
         integer("grid_pixels", self.grid_pixels, ConfigError, minimum=0)
         integer("min_valid", self.min_valid, ConfigError, minimum=1)
         integer("track_keep", self.track_keep, ConfigError, minimum=0)
-        integer("fit_workers", self.fit_workers, ConfigError, minimum=0)
+        integer("workers", self.workers, ConfigError, minimum=0)
         number("min_depth", self.min_depth, ConfigError, positive=True)
         number("max_depth", self.max_depth, ConfigError, minimum=self.min_depth)
         number("support_tolerance", self.support_tolerance, ConfigError, positive=True, maximum=0.1)
@@ -221,10 +220,10 @@ def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | No
     args = (f.z, f.valid, fu, fv, f.T_base_camera, workspace, f.table, config.support_tolerance)
     if robot_mask is None:  # the candidates labelled in the same pass (perception.clusters uses them)
         codes, f.labelled = classify_segments(
-            *args, scfg.support_margin, grazing, (scfg.jump_abs, scfg.jump_rel)
+            *args, scfg.support_margin, grazing, (scfg.jump_abs, scfg.jump_rel), config.workers
         )
     else:  # the self-filter changes codes: labelled afterwards
-        codes = classify(*args, scfg.support_margin, grazing)
+        codes = classify(*args, scfg.support_margin, grazing, config.workers)
     if robot_mask is not None:
         flat = codes.reshape(-1)
         cand = np.flatnonzero((flat == CANDIDATE) | (flat == GRAZING))
@@ -242,8 +241,8 @@ def _fit(
     f: FrameState, clusters: list[Cluster], config: PerceptionConfig, codes: NDArray[np.uint8]
 ) -> tuple[list[PerceivedObstacle], list[float]]:
     """Superellipsoids around every cluster, in the base frame; its pixels marked OBJECT (on
-    ``fit_workers`` threads: perception.fit_frame)."""
-    return fit_clusters(f, clusters, config.fit, config.fit_workers, codes)
+    ``workers`` threads: perception.fit_frame)."""
+    return fit_clusters(f, clusters, config.fit, config.workers, codes)
 
 
 def perceive_frame(

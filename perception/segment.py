@@ -155,13 +155,15 @@ def label_row(
     lists: NDArray[np.int64],
     n_lists: NDArray[np.int64],
     codes: tuple[int, int],
+    top: int,
 ) -> tuple[int, int]:
     """The raster labelling of row ``i``: each pixel whose ``mask`` value is ``want`` is labelled
     (:func:`_link`, flat ``labels``) and its flat index appended to ``flat``; the other pixels
     whose value is ``codes[0]`` or ``codes[1]`` are listed in ``lists[0]`` or ``lists[1]`` (their
-    counts in ``n_lists``: on the way, no other sweep).
+    counts in ``n_lists``: on the way, no other sweep). Rows above ``top`` are not looked at (a
+    block of rows labelled on its own: :func:`join_seam` links it to the block above).
     Returns the counts of provisional labels and of mask pixels. Inlined:
-    :func:`perception.workspace.classify_segments` calls it on each row once it is classified."""
+    :mod:`perception.classify` calls it on each row once it is classified."""
     w = mask.shape[1]
     for j in range(w):
         if mask[i, j] != want:
@@ -173,7 +175,7 @@ def label_row(
             continue
         flat[n_mask] = i * w + j
         n_mask += 1
-        n_prov = _link(mask, want, depth, labels, parent, sizes, i, j, jump_abs, jump_rel, n_prov)
+        n_prov = _link(mask, want, depth, labels, parent, sizes, i, j, jump_abs, jump_rel, n_prov, top)
     return n_prov, n_mask
 
 
@@ -190,11 +192,12 @@ def _link(
     jump_abs: float,
     jump_rel: float,
     n_prov: int,
+    top: int,
 ) -> int:
     """The labelling's step for one pixel (i, j) whose ``mask`` value is ``want``: it takes the
-    provisional label of its W, NW, N and NE neighbours within the depth jump (the threshold is
-    the earlier pixel's), joining theirs, or a new one, counted in ``sizes``; returns the
-    provisional label count. Inlined into :func:`label_row` (the raster sweep) and into
+    provisional label of its W, NW, N and NE neighbours (those on row ``top`` or below) within the
+    depth jump (the threshold is the earlier pixel's), joining theirs, or a new one, counted in
+    ``sizes``; returns the provisional label count. Inlined into :func:`label_row` (the raster sweep) and into
     :func:`_label`'s pass over given pixels (the leftovers of :func:`perception.grow.grow`)."""
     w = mask.shape[1]
     p = i * w + j
@@ -204,7 +207,7 @@ def _link(
         ze = depth[i, j - 1]
         if abs(zc - ze) < jump_abs + jump_rel * ze:
             lab = labels[p - 1]
-    if i > 0:
+    if i > top:
         for b in range(max(j - 1, 0), min(j + 2, w)):
             if mask[i - 1, b] != want:
                 continue
@@ -226,48 +229,84 @@ def _link(
 
 
 @numba.njit(cache=True, nogil=True)
+def join_seam(
+    mask: NDArray[np.generic],
+    want: int,
+    depth: NDArray[np.float32],
+    labels: NDArray[np.int32],
+    parent: NDArray[np.int32],
+    i: int,
+    jump_abs: float,
+    jump_rel: float,
+) -> None:
+    """Join the provisional labels of row ``i`` (the first of a block labelled on its own) to
+    those of row ``i - 1`` across the depth jump, as :func:`_link` would have (N, NW, NE; the
+    threshold is the upper pixel's): the equivalences are then those of one raster pass."""
+    w = mask.shape[1]
+    for j in range(w):
+        if mask[i, j] != want:
+            continue
+        p = i * w + j
+        zc = depth[i, j]
+        for b in range(max(j - 1, 0), min(j + 2, w)):
+            if mask[i - 1, b] != want:
+                continue
+            ze = depth[i - 1, b]
+            if abs(zc - ze) < jump_abs + jump_rel * ze:
+                _join(parent, labels[p], labels[p - w + b - j])
+
+
+@numba.njit(cache=True, nogil=True)
 def resolve(
     labels: NDArray[np.int32],
     parent: NDArray[np.int32],
     sizes: NDArray[np.int64],
-    n_prov: int,
+    blocks: NDArray[np.int64],
     flat: NDArray[np.int64],
-    n_mask: int,
     h: int,
     w: int,
 ) -> tuple[NDArray[np.int32], NDArray[np.int64], NDArray[np.intp], NDArray[np.intp]]:
     """The provisional labels (flat ``labels``, their union-find ``parent``, their pixel counts
-    ``sizes``) of the mask pixels ``flat[:n_mask]`` (raster order) -> final labels (h, w), counts,
-    order and starts (see :class:`Segments`): a sweep over the labels, then one over the pixels
-    relabelling them and placing them (a counting sort: the counts come from ``sizes``)."""
+    ``sizes``, overwritten) -> final labels (h, w), counts, order and starts (see :class:`Segments`).
+    ``blocks`` (k, 4): per block of rows in raster order, its provisional labels ``(b0, b1]`` and
+    its mask pixels ``flat[f0:f1]`` (raster order), as ``b0, b1, f0, f1``. A sweep over the
+    labels, then one over the pixels relabelling them and placing them (a counting sort: the
+    counts come from ``sizes``)."""
     # final ids in raster order of each component's first pixel, i.e. in the order of the roots
-    # (a root is its set's smallest label and labels are made in raster order); parent[l] < l for
-    # a non-root, so one increasing sweep resolves every label to its root's id
-    ids = np.zeros(n_prov + 1, dtype=np.int32)
-    k = 0
-    for lab in range(1, n_prov + 1):
-        r = parent[lab]
-        if r == lab:
-            k += 1
-            ids[lab] = k
-        else:
-            r = parent[r]
-            parent[lab] = r
-            ids[lab] = ids[r]
-    counts = np.zeros(k + 1, dtype=np.int64)
-    for lab in range(1, n_prov + 1):
-        counts[ids[lab]] += sizes[lab]
-    starts = np.zeros(k + 2, dtype=np.intp)
-    for lab in range(1, k + 1):
+    # (a root is its set's smallest label, labels are made in raster order and a later block's
+    # are larger); parent[l] < l for a non-root, so one increasing sweep resolves every label to
+    # its root's id. A label's id is written over its size once counted (no label-sized array:
+    # a later block's labels start at its first pixel's index)
+    total = 0
+    for k in range(len(blocks)):
+        total += blocks[k, 1] - blocks[k, 0]
+    counts = np.zeros(total + 1, dtype=np.int64)
+    n = 0
+    for k in range(len(blocks)):
+        for lab in range(blocks[k, 0] + 1, blocks[k, 1] + 1):
+            r = parent[lab]
+            if r == lab:
+                n += 1
+                got = n
+            else:
+                r = parent[r]
+                parent[lab] = r
+                got = sizes[r]  # the root's id (counted before: r < lab)
+            counts[got] += sizes[lab]
+            sizes[lab] = got
+    counts = counts[: n + 1]
+    starts = np.zeros(n + 2, dtype=np.intp)
+    for lab in range(1, n + 1):
         starts[lab + 1] = starts[lab] + counts[lab]
     pos = starts.copy()
-    order = np.empty(n_mask, dtype=np.intp)
-    for q in range(n_mask):  # relabelled and placed in one pass
-        p = flat[q]
-        lab = ids[labels[p]]
-        labels[p] = lab
-        order[pos[lab]] = p
-        pos[lab] += 1
+    order = np.empty(starts[n + 1], dtype=np.intp)
+    for k in range(len(blocks)):
+        for q in range(blocks[k, 2], blocks[k, 3]):  # relabelled and placed in one pass
+            p = flat[q]
+            lab = sizes[labels[p]]
+            labels[p] = lab
+            order[pos[lab]] = p
+            pos[lab] += 1
     return labels.reshape((h, w)), counts, order, starts
 
 
@@ -295,7 +334,7 @@ def _label(
         for q in range(n_mask):
             i = given[q] // w
             n_prov = _link(
-                mask, True, depth, labels, parent, sizes, i, given[q] - i * w, jump_abs, jump_rel, n_prov
+                mask, True, depth, labels, parent, sizes, i, given[q] - i * w, jump_abs, jump_rel, n_prov, 0
             )
     else:
         flat = np.empty(h * w, dtype=np.int64)  # mask pixels in raster order
@@ -319,8 +358,10 @@ def _label(
                 none,
                 n_none,
                 (2, 2),
+                0,
             )
-    return resolve(labels, parent, sizes, n_prov, flat, n_mask, h, w)
+    blocks = np.array([[0, n_prov, 0, n_mask]], dtype=np.int64)
+    return resolve(labels, parent, sizes, blocks, flat, h, w)
 
 
 def label_grid(

@@ -25,7 +25,7 @@ def _compiled() -> None:
 
 @pytest.fixture(scope="session")
 def uois_classify_args() -> tuple[object, ...]:
-    """:func:`perception.workspace.classify`'s arguments for the first bundled uois frame (a real
+    """:func:`perception.classify.classify`'s arguments for the first bundled uois frame (a real
     table: every class), grazing test included."""
     frame = open_dataset(UOIS).read(0)
     intr = frame.intrinsics

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from perception.classify import classify, classify_segments
 from perception.footprint import split_footprint
 from perception.frames import Intrinsics
 from perception.grow import grow
 from perception.segment import SegmentConfig, label_grid, object_mask, segment
-from perception.workspace import BAND, CANDIDATE, GRAZING, SUPPORT, classify, classify_segments
+from perception.workspace import BAND, CANDIDATE, GRAZING, SUPPORT
 
 EIGHT = np.ones((3, 3), dtype=int)
 

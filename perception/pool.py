@@ -1,6 +1,7 @@
-"""The objects of a frame fitted on a few threads, the results in the callers' order.
+"""The process's thread pool for compiled kernels: calls on a few threads, results in the callers' order.
 
-Each object's fit (:func:`perception.fit.fit_object`) is independent of the others (its own
+Two stages share their work out here: the classification's blocks of rows (perception.classify)
+and the objects of a frame (perception.fit_frame). Each object's fit (:func:`perception.fit.fit_object`) is independent of the others (its own
 arrays; the virtual points' draws are seeded per call, no global random state) and spends most of
 its time in compiled kernels that release the GIL (perception.fit_kernels, perception.cut_tree,
 perception.cloud's visibility test), so two objects fitted on two threads overlap. The results are
@@ -12,8 +13,8 @@ than a small object's fit); it is rebuilt larger if a caller asks for more worke
 thread takes items too (a pool of ``workers - 1``), after its own Python upkeep (``side``), so the
 boxes of the small clusters are built while the pool fits. A frame with few points is fitted on
 the calling thread alone (:data:`PARALLEL_POINTS`): on a busy machine a second thread only adds
-hand-overs of the GIL. ``workers = 1`` (``PerceptionConfig.fit_workers`` or ``$PPC_FIT_WORKERS``)
-keeps the fit on one core.
+hand-overs of the GIL. ``workers = 1`` (``PerceptionConfig.workers`` or ``$PPC_PERCEPTION_WORKERS``)
+keeps perception on one core.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ __all__ = ["PARALLEL_POINTS", "WORKERS_ENV", "default_workers", "run_ordered"]
 T = TypeVar("T")
 R = TypeVar("R")
 
-WORKERS_ENV = "PPC_FIT_WORKERS"  # env var: the fit's worker count when the config leaves it at 0 (auto)
+# env var: perception's worker count when the config leaves it at 0 (auto)
+WORKERS_ENV = "PPC_PERCEPTION_WORKERS"
 PARALLEL_POINTS = 20_000  # observed points over all objects below which a frame is fitted serially
 
 _lock = threading.Lock()
@@ -41,7 +43,7 @@ _pool_pid = 0  # the process that made the pool (a forked child has its object b
 
 
 def default_workers(configured: int = 0) -> int:
-    """The fit's worker count: ``configured`` when > 0, else ``$PPC_FIT_WORKERS`` when set, else
+    """Perception's worker count: ``configured`` when > 0, else ``$PPC_PERCEPTION_WORKERS`` when set, else
     one per CPU this process may run on (``os.sched_getaffinity``)."""
     if configured > 0:
         return configured

@@ -1,4 +1,4 @@
-"""The objects of a frame fitted on several threads (perception.fit_pool, perception.fit_frame):
+"""The objects of a frame fitted on several threads (perception.pool, perception.fit_frame):
 the same obstacles, bit for bit and in the same order, whatever the worker count; the count
 configurable and range-checked."""
 
@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perception import fit_pool
+from perception import pool
 from perception.errors import ConfigError
 from perception.fit import FitConfig, box_shapes, fit_box
-from perception.fit_pool import WORKERS_ENV, default_workers, run_ordered
 from perception.frames import open_dataset
 from perception.perceive import PerceptionConfig, PerceptionResult, perceive_frame, verify_coverage
+from perception.pool import WORKERS_ENV, default_workers, run_ordered
 
 UOIS = Path(__file__).resolve().parents[2] / "data" / "datasets" / "uois-tabletop"
 
@@ -31,7 +31,7 @@ def _flat(result: PerceptionResult) -> list[object]:
 
 
 def test_run_ordered_keeps_the_order_and_uses_the_pool(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fit_pool, "PARALLEL_POINTS", 0)
+    monkeypatch.setattr(pool, "PARALLEL_POINTS", 0)
     seen: set[int] = set()
 
     def work(x: int) -> int:
@@ -45,13 +45,13 @@ def test_run_ordered_keeps_the_order_and_uses_the_pool(monkeypatch: pytest.Monke
     assert out == [x * x for x in items] and side_ran == [True]
     assert threading.get_ident() in seen  # the calling thread takes items too
     # serial below the threshold, and with one worker
-    monkeypatch.setattr(fit_pool, "PARALLEL_POINTS", 10**9)
+    monkeypatch.setattr(pool, "PARALLEL_POINTS", 10**9)
     assert run_ordered(work, items, [1] * len(items), 2, lambda: None) == [x * x for x in items]
     assert run_ordered(work, items, [1] * len(items), 1, lambda: None) == [x * x for x in items]
 
 
 def test_run_ordered_raises_a_workers_exception(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fit_pool, "PARALLEL_POINTS", 0)
+    monkeypatch.setattr(pool, "PARALLEL_POINTS", 0)
 
     def work(x: int) -> int:
         if x == 5:
@@ -63,8 +63,8 @@ def test_run_ordered_raises_a_workers_exception(monkeypatch: pytest.MonkeyPatch)
 
 
 def test_worker_count_config_and_env(monkeypatch: pytest.MonkeyPatch) -> None:
-    with pytest.raises(ConfigError, match="fit_workers"):
-        PerceptionConfig(fit_workers=-1)
+    with pytest.raises(ConfigError, match="workers"):
+        PerceptionConfig(workers=-1)
     monkeypatch.setenv(WORKERS_ENV, "1")
     assert default_workers(0) == 1 and default_workers(3) == 3
     monkeypatch.setenv(WORKERS_ENV, "zero")
@@ -90,9 +90,9 @@ def test_box_shapes_are_fit_box() -> None:
 def test_the_frame_is_the_same_on_one_or_two_workers(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every obstacle (centre, axes, m, rotation, ids, stats) the same bit for bit, in the same
     order, fitted serially or on two threads (the threshold off: every frame in parallel)."""
-    monkeypatch.setattr(fit_pool, "PARALLEL_POINTS", 0)
+    monkeypatch.setattr(pool, "PARALLEL_POINTS", 0)
     for frame in list(open_dataset(UOIS).frames())[:3]:
-        one = perceive_frame(frame, PerceptionConfig(fit_workers=1))
-        two = perceive_frame(frame, PerceptionConfig(fit_workers=2))
+        one = perceive_frame(frame, PerceptionConfig(workers=1))
+        two = perceive_frame(frame, PerceptionConfig(workers=2))
         assert _flat(one) == _flat(two)
         assert verify_coverage(two).coverage == 1.0
