@@ -11,6 +11,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from node_peer import TARGET, Peer, motion_argv, shape
 
 import pipeline.recording as R
@@ -80,6 +81,7 @@ def test_whole_arm_keeps_the_forearm_out_where_the_tool_alone_does_not(ports, pr
     )
 
 
+@pytest.mark.serial  # a 500 Hz driver thread: a CPU-starved 0.1 s pause is a stale joint state (run alone)
 def test_whole_arm_external_driver_following_the_commands(ports, procs) -> None:
     pm, pt = ports(2)
     motion = procs.start(*motion_argv(pm, pt, "--external", "--target", *map(str, TARGET), "--json"))

@@ -109,9 +109,9 @@ def test_warnings_and_state_on_the_wire(ports, procs, arm_dataset, tmp_path) -> 
     try:
         node = _live_node(procs, port, "--joints", "none", "--summary", str(summary))
         _alive(client, procs, node)
-        client.bus.put("ppc/rgbd/front", b"PPCD-not-a-frame")
+        client.bus.put("ppc/rgbd/front", b"PPCD-not-a-frame", block=True)
         assert _wait(lambda: any(s.rejected for s in client.states), 10)
-        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time()).to_bytes())
+        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time()).to_bytes(), block=True)
         assert _wait(lambda: client.sets, 30)
         got = client.sets[0]
         assert any("in view" in w and "joint positions are not known" in w for w in got.warnings)
@@ -157,13 +157,13 @@ def test_live_joints_remove_the_arm(ports, procs, arm_dataset, source) -> None:
         _alive(client, procs, node)
         thread.start()
         time.sleep(0.5)  # joint samples around the frame's stamp
-        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time() - 0.2, 1).to_bytes())
+        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time() - 0.2, 1).to_bytes(), block=True)
         assert _wait(lambda: client.sets, 30)
         assert not [w for w in client.sets[0].warnings if "robot" in w], client.sets[0].warnings
         assert _wait(lambda: any(s.frames == 1 for s in client.states), 10)
         state = [s for s in client.states if s.frames == 1][-1]
         assert state.joints == source and state.robot_points is not None and state.robot_points > 3000
-        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time() - 60.0, 2).to_bytes())
+        client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time() - 60.0, 2).to_bytes(), block=True)
         assert _wait(lambda: len(client.sets) == 2, 30)
         assert any("joint positions are not known" in w for w in client.sets[1].warnings)
     finally:

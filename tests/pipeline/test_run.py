@@ -144,8 +144,8 @@ def test_live_rgbd_frames_to_obstacles(ports, procs, tmp_path: Path) -> None:
     bus.subscribe("ppc/obstacles", lambda p, k: sets.append(ObstacleSet.from_bytes(p)))
     try:
         assert bus.wait_subscribed("ppc/rgbd/front", 30)
-        bus.put("ppc/rgbd/front", msg.to_bytes()[:-10])  # truncated: rejected, the node goes on
-        bus.put("ppc/rgbd/front", msg.to_bytes())
+        bus.put("ppc/rgbd/front", msg.to_bytes()[:-10], block=True)  # truncated: rejected, the node goes on
+        bus.put("ppc/rgbd/front", msg.to_bytes(), block=True)
         deadline = time.monotonic() + 60
         while not sets and time.monotonic() < deadline:
             time.sleep(0.05)
