@@ -6,6 +6,9 @@ is a superellipsoid rotated about z only (objects stand on the table), with
 * orientation: of two yaws, the one giving the smaller shape: the cut search's (the minimum-area
   rectangle around the part's search points) and the minimum-area rectangle around the part's own
   footprint, its hidden side filled (a can's is then a disc, not the half disc the camera saw);
+  or, if at most ``FitConfig.neighbour_tie`` larger, the shape facing the nearest point of the
+  neighbours (``near``) from its centre: every square around a disc has the same area, and one
+  turned 45 degrees reaches 41 % of the radius further into the gap; a box's yaw wins by far more;
 * centre and semi-axes: the box around the part's hull vertices in that orientation;
 * exponent m: the candidate (``FitConfig.exponents``) whose scaled shape has the smallest volume
   (one m for all three axes: a box and a standing can want a large m, their flat top and bottom
@@ -27,9 +30,8 @@ and an object seen only over a neighbour's top still reaches the table.
 Flying pixels (the ``loose`` points: silhouette streaks between an object and what is behind it)
 must be covered too, but each inflates the whole part it is routed to (the scale is uniform). With
 ``FitConfig.tails`` (off by default: more obstacles, a slower fit) a part is fitted to its core
-points first; the loose points sticking out of it are grouped by the
-side they stick out of (+-x, +-y, +-z of the part's frame) and each group gets a thin part of its
-own (``FittedPart.tail``) when the part and its tails take less volume than the part grown about
+points first; the loose points sticking out of it are grouped by the side they stick out of
+(+-x, +-y, +-z of the part's frame) and each group gets a thin part of its own (``FittedPart.tail``) when the part and its tails take less volume than the part grown about
 its centre to hold them (level is homogeneous: growing by the largest level holds them all) or
 refitted over all its points, within ``max_parts``. A free gap beside an object is then not
 filled by the box around its streaks.
@@ -65,11 +67,11 @@ from motion.superellipsoid import Superellipsoid
 from perception.cut_tree import split_and_route
 from perception.cuts import best_cut
 from perception.errors import ConfigError, PerceptionError
-from perception.fit_kernels import fit_leaves, prepare, reflections, search_frame
+from perception.fit_kernels import choose_yaw, fit_leaves, prepare, reflections, search_frame
 from perception.geometry import polygon_min_area_yaw, rot_z
 from perception.hidden import Visibility, all_finite, unit_view
 from perception.hulls import hull_vertices, hulls_and_footprint
-from perception.scaling import best_shape, levels, mean_level, part_levels, volume_factors
+from perception.scaling import levels, mean_level, part_levels, volume_factors
 
 __all__ = [
     "FitConfig",
@@ -90,6 +92,7 @@ TAIL_POINTS = 256  # a tail of at most this many points is fitted to them direct
 INSIDE = 1.0 / (1.0 + 1e-6)  # a loose point with a level below this / (1 + margin) is inside its part
 UNEXPLAINED = 1.25  # a column point beyond this level of the reflected part's shape is unexplained ...
 UNEXPLAINED_POINTS = 2  # ... and more than this many of them join the part's fill
+NO_NEIGHBOURS = np.empty((0, 2))
 HULL_CELL = 0.001  # m: column width of the containment hulls (perception.hulls' default)
 
 
@@ -114,6 +117,8 @@ class FitConfig:
     min_part_fraction: float = 0.05  # a part keeps at least this fraction of the search points
     small_points: int = 400  # fewer observed points: one box-shaped superellipsoid (fit_box), no search
     tails: bool = False  # flying pixels sticking out of a part get thin parts of their own (within max_parts)
+    neighbour_tie: float = 0.05  # relative: a part facing its nearest neighbour may be this much larger
+    neighbour_range: float = 0.10  # m: the points of objects this close (footprint boxes) may be faced
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -127,6 +132,8 @@ class FitConfig:
             "search_points": self.search_points >= 2,
             "column_levels": self.column_levels >= 1,
             "small_points": self.small_points >= 0,
+            "neighbour_tie": math.isfinite(self.neighbour_tie) and 0 <= self.neighbour_tie <= 1,
+            "neighbour_range": math.isfinite(self.neighbour_range) and self.neighbour_range >= 0,
         }
         bad = [name for name, ok in checks.items() if not ok]
         if bad:
@@ -175,17 +182,19 @@ def fit_part(vertices: NDArray[np.float64], yaw: float, config: FitConfig) -> tu
     return Superellipsoid.trusted(R @ mid, axes, exps[best], R), scale
 
 
+_Points = NDArray[np.float64]
+
+
 def _leaf_shape(
-    vertices: NDArray[np.float64], footprint: NDArray[np.float64], yaw: float, config: FitConfig
+    vertices: _Points, footprint: _Points, yaw: float, near: _Points, config: FitConfig
 ) -> tuple[Superellipsoid, float, float]:
     """:func:`fit_part` at the better of the cut search's ``yaw`` and the footprint's minimum-area
-    rectangle (module docstring). Returns (shape, containment scale, volume)."""
-    exps = tuple(float(m) for m in config.exponents)
-    other = polygon_min_area_yaw(footprint)
-    turn = abs(other - yaw) % (0.5 * math.pi)  # the same rectangle turned by 90 deg: the same box
-    yaws = np.array([yaw] if min(turn, 0.5 * math.pi - turn) < SAME_YAW else [yaw, other])
-    k, mid, half, e, worst, _ = best_shape(vertices, yaws, config.min_semi_axis, exps)
-    R = rot_z(float(yaws[k]))
+    rectangle, or facing the neighbours' points ``near`` (k, 2) within the tie (module docstring).
+    Returns (shape, containment scale, volume)."""
+    exps, arr, factors = _exponents(config.exponents)
+    other, tie, small = polygon_min_area_yaw(footprint), config.neighbour_tie, config.min_semi_axis
+    chosen, mid, half, e, worst = choose_yaw(vertices, yaw, other, near, tie, SAME_YAW, small, arr, factors)
+    R = rot_z(float(chosen))
     scale = max(float(worst) * (1.0 + config.margin) * (1.0 + 1e-9), 1e-9)  # as in fit_part
     axes = np.maximum(half * scale, config.min_semi_axis)  # longer axes only lower every level
     volume = 8.0 * float(axes[0] * axes[1] * axes[2]) * float(volume_factors(exps)[e])
@@ -203,9 +212,10 @@ def _shape_over(
     fill: NDArray[np.float64],
     yaw: float,
     config: FitConfig,
+    near: NDArray[np.float64] = NO_NEIGHBOURS,
 ) -> tuple[Superellipsoid, float, float, int]:
     verts, foot = hulls_and_footprint(allp, config.slab, ids=ids, extra=fill)
-    shape, scale, vol = _leaf_shape(verts, foot, yaw, config)
+    shape, scale, vol = _leaf_shape(verts, foot, yaw, near, config)
     return shape, scale, vol, len(verts)
 
 
@@ -221,6 +231,7 @@ def _fit_leaf(
     col: NDArray[np.intp],
     fill: NDArray[np.float64],
     yaw: float,
+    near: NDArray[np.float64],
     budget: int,
     config: FitConfig,
 ) -> list[_Got]:
@@ -230,13 +241,13 @@ def _fit_leaf(
     own (at most ``budget`` of them), they get them (module docstring); every point of ``ids`` is
     inside one of the shapes returned."""
     shaping = core if len(core) and len(core) < len(ids) and budget > 0 else ids
-    shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config)
+    shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config, near)
     far = col[levels(allp, col, shape)[0] > UNEXPLAINED] if len(col) else col
     if len(far) > UNEXPLAINED_POINTS:
         # hidden volume the reflection does not account for (the part is occluded by something
         # else, or its top is not its own): the columns well outside its reflected shape too
         fill = np.concatenate([fill, allp[far].astype(np.float64)])
-        shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config)
+        shape, scale, vol, nv = _shape_over(allp, shaping, fill, yaw, config, near)
     if len(shaping) == len(ids):
         return [(shape, len(ids), nv, scale, vol, _probe(ids))]
     loose = ids[len(core) :]
@@ -259,7 +270,7 @@ def _fit_leaf(
     grow = float(lv.max()) * (1.0 + config.margin) * (1.0 + 1e-9)
     if len(tails) <= budget and vol + sum(t[4] for t in tails) < vol * grow**3:
         return [(shape, len(ids) - int(out.sum()), nv, scale, vol, _probe(core)), *tails]
-    whole = _shape_over(allp, ids, fill, yaw, config)
+    whole = _shape_over(allp, ids, fill, yaw, config, near)
     if whole[2] <= vol * grow**3:
         return [(whole[0], len(ids), whole[3], whole[1], whole[2], _probe(ids))]
     grown = Superellipsoid.trusted(shape.center, shape.semi_axes * grow, shape.exponent, shape.rotation)
@@ -304,6 +315,7 @@ def fit_object(
     free: Visibility | None = None,
     loose: NDArray[np.floating] | None = None,
     core: NDArray[np.bool_] | None = None,
+    near: NDArray[np.float64] | None = None,
 ) -> ObjectFit:
     """Fit one object's observed points (k, 3), table frame, with up to ``max_parts`` superellipsoids.
 
@@ -332,6 +344,7 @@ def fit_object(
             mask = np.ones(len(obs), dtype=np.bool_)
     if len(obs) == 0:
         return _empty(t0)
+    near = NO_NEIGHBOURS if near is None else np.ascontiguousarray(near, dtype=np.float64).reshape(-1, 2)
     view = unit_view(view_xy, config.hidden_depth)
     mirrored = config.extend_to_table or bool(view.any())
     levels = config.column_levels if config.extend_to_table else 0
@@ -379,7 +392,7 @@ def fit_object(
                 continue  # only virtual points: nothing observed to protect
             fill = fills[fb[k] : fb[k + 1]][kept[fb[k] : fb[k + 1]]]
             core_ids = ids[: int(np.searchsorted(ids, n_core))]
-            got = _fit_leaf(allp, ids, core_ids, col, fill, yaw, budget, config)
+            got = _fit_leaf(allp, ids, core_ids, col, fill, yaw, near, budget, config)
             budget -= len(got) - 1
             for j, (shape, n_points, n_verts, scale, vol, probe) in enumerate(got):
                 ml = mean_level(allp, probe, shape)
@@ -390,7 +403,8 @@ def fit_object(
     else:
         exps, exps_arr, factors = _exponents(config.exponents)
         rows, counts = fit_leaves(
-            allp, n_obs, grouped, bounds, fills, fb, kept, yaw, config.slab, HULL_CELL, SAME_YAW,
+            allp, n_obs, grouped, bounds, fills, fb, kept, yaw, near, config.neighbour_tie, config.slab,
+            HULL_CELL, SAME_YAW,
             config.min_semi_axis, exps_arr, factors, config.margin, UNEXPLAINED, UNEXPLAINED_POINTS,
         )  # fmt: skip
         for k in range(n_leaves):

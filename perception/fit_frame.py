@@ -12,6 +12,7 @@ fit's own (perception.fit's docstring): nothing here changes a shape but its fra
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from functools import lru_cache
 
@@ -37,6 +38,30 @@ def _volume_factors(m: float) -> tuple[float, float]:
     same expressions (so ``prod(2a) * f0 / f1`` is its value bit for bit)."""
     e = 1.0 / (2.0 * m)
     return math.gamma(1 + e) ** 3, math.gamma(1 + 3 * e)
+
+
+PROBE = 400  # points of each cluster a neighbour offers
+
+
+def neighbours(clusters: list[Cluster], reach: float) -> Callable[[int], NDArray[np.float64]]:
+    """For cluster k, ``neighbours(...)(k)``: horizontal positions (n, 2; fit frame) of a probe
+    (``PROBE`` points) of every other cluster whose footprint box is within ``reach`` (m) of its
+    own, the points a round part of it faces (perception.fit.fit_object's ``near``). The boxes
+    are found here, each cluster's points gathered when asked (on the fit's worker)."""
+    none = np.empty((0, 2))
+    if len(clusters) < 2:
+        return lambda k: none
+    sizes = [len(c.points[:: max(1, len(c.points) // PROBE)]) for c in clusters]
+    every = np.concatenate([c.points[:: max(1, len(c.points) // PROBE), :2] for c in clusters]).astype(
+        np.float64
+    )
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    lo, hi = np.minimum.reduceat(every, starts, axis=0), np.maximum.reduceat(every, starts, axis=0)
+    apart = np.maximum(np.maximum(lo[:, None] - hi[None], lo[None] - hi[:, None]), 0.0)
+    near = np.hypot(apart[..., 0], apart[..., 1]) <= reach
+    np.fill_diagonal(near, False)
+    return lambda k: np.concatenate([every[starts[j] : ends[j]] for j in np.flatnonzero(near[k])] or [none])
 
 
 _Part = tuple[int, Cluster, int, FittedPart]  # cluster index (1-based), cluster, part index, part
@@ -87,17 +112,22 @@ def fit_clusters(
 
     flat_codes = codes.reshape(-1)
 
-    def searched(c: Cluster) -> ObjectFit:
+    nearby = neighbours(clusters, fit_config.neighbour_range)
+
+    def searched(k: int) -> ObjectFit:
+        c = clusters[k]
         # the core (the rest: attached flying pixels and rim) read and the pixels marked OBJECT in
         # one compiled pass (the fit reads the mask, not the codes); on a worker: the clusters'
         # pixels are disjoint, so each thread reads and writes only its own
         core, plain = take_core(flat_codes, c.pixels, CANDIDATE, OBJECT)
         mask = None if plain else core
         if c.standing:
-            return fit_object(c.points, c.mid[:2] - cam_in_fit[:2], fit_config, free, core=mask)
-        return fit_object(c.points, None, free_cfg, None, core=mask)
+            return fit_object(
+                c.points, c.mid[:2] - cam_in_fit[:2], fit_config, free, core=mask, near=nearby(k)
+            )
+        return fit_object(c.points, None, free_cfg, None, core=mask, near=nearby(k))
 
-    jobs = [c for c in clusters if c.box is None]
+    jobs = [k for k, c in enumerate(clusters) if c.box is None]
     boxed = [k for k, c in enumerate(clusters) if c.box is not None]
     fits: list[ObjectFit | None] = [None] * len(clusters)
 
@@ -115,7 +145,8 @@ def fit_clusters(
             part = FittedPart(shape, len(clusters[k].points), 8, scale, 1.0 / scale)  # as fit_box's
             fits[k] = ObjectFit([part], 0.0, 0.0, 0.0)
 
-    fitted = run_ordered(searched, jobs, [len(c.points) for c in jobs], default_workers(workers), box_all)
+    weights = [len(clusters[k].points) for k in jobs]
+    fitted = run_ordered(searched, jobs, weights, default_workers(workers), box_all)
     it = iter(fitted)
     done = [fit if fit is not None else next(it) for fit in fits]  # the searched ones in cluster order
     parts = [(k + 1, clusters[k], p, part) for k, fit in enumerate(done) for p, part in enumerate(fit.parts)]

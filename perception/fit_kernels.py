@@ -185,11 +185,55 @@ def _farther(verts: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True, nogil=True)
+def _same_yaw(a: float, b: float, same_yaw: float) -> bool:
+    turn = abs(a - b) % (0.5 * math.pi)  # the same rectangle turned by 90 deg: the same box
+    return min(turn, 0.5 * math.pi - turn) < same_yaw
+
+
+@numba.njit(cache=True, nogil=True)
+def choose_yaw(
+    vertices: NDArray[np.float64],
+    yaw: float,
+    other: float,
+    near: NDArray[np.float64],
+    tie: float,
+    same_yaw: float,
+    min_semi_axis: float,
+    exps: NDArray[np.float64],
+    factors: NDArray[np.float64],
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64], int, float]:
+    """A part's orientation (perception.fit's docstring): of the cut search's ``yaw`` and the
+    footprint's ``other`` the smaller shape; then, if the nearest of the neighbours' points
+    ``near`` (k, 2) lies in another direction from its centre, the shape facing it when at most
+    ``1 + tie`` times larger. Returns (yaw, box centre and semi-axes in its frame, exponent index,
+    largest level): :func:`perception.scaling.best_shape_kernel`'s, at the yaw chosen."""
+    yaws = np.array([yaw]) if _same_yaw(other, yaw, same_yaw) else np.array([yaw, other])
+    k, mid, half, e, worst, vol = best_shape_kernel(vertices, yaws, min_semi_axis, exps, factors)
+    best = (yaws[k], mid, half, e, worst)
+    if near.shape[0] == 0:
+        return best
+    c, s = math.cos(yaws[k]), math.sin(yaws[k])
+    cx, cy = c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]
+    j = np.argmin((near[:, 0] - cx) ** 2 + (near[:, 1] - cy) ** 2)
+    toward = math.atan2(near[j, 1] - cy, near[j, 0] - cx)
+    if _same_yaw(toward, yaws[k], same_yaw):
+        return best
+    _, mid2, half2, e2, worst2, vol2 = best_shape_kernel(
+        vertices, np.array([toward]), min_semi_axis, exps, factors
+    )
+    if vol2 <= vol * (1.0 + tie):
+        return (toward, mid2, half2, e2, worst2)
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
 def _shape(
     allp: NDArray[np.floating],
     ids: NDArray[np.intp],
     fill: NDArray[np.float64],
     yaw: float,
+    near: NDArray[np.float64],
+    tie: float,
     slab: float,
     cell: float,
     same_yaw: float,
@@ -199,16 +243,16 @@ def _shape(
     margin: float,
     row: NDArray[np.float64],
 ) -> None:
-    """perception.fit's ``_shape_over``: the part's hull vertices and footprint, of the cut search's
-    yaw and the footprint's the smaller shape, scaled to contain the vertices; into ``row``."""
+    """perception.fit's ``_shape_over``: the part's hull vertices and footprint, its orientation
+    (:func:`choose_yaw`), the shape scaled to contain the vertices; into ``row``."""
     verts, foot = slab_hulls(allp, ids, fill, slab, SLABS, cell)
     red = _farther(verts)
     other = polygon_min_area_yaw(foot)
-    turn = abs(other - yaw) % (0.5 * math.pi)  # the same rectangle turned by 90 deg: the same box
-    yaws = np.array([yaw]) if min(turn, 0.5 * math.pi - turn) < same_yaw else np.array([yaw, other])
-    k, mid, half, e, worst, _ = best_shape_kernel(red, yaws, min_semi_axis, exps, factors)
+    chosen, mid, half, e, worst = choose_yaw(
+        red, yaw, other, near, tie, same_yaw, min_semi_axis, exps, factors
+    )
     scale = max(worst * (1.0 + margin) * (1.0 + 1e-9), 1e-9)
-    row[0] = yaws[k]
+    row[0] = chosen
     for d in range(3):
         row[1 + d] = mid[d]
         row[4 + d] = max(half[d] * scale, min_semi_axis)  # longer axes only lower every level
@@ -237,6 +281,8 @@ def fit_leaves(
     fill_bounds: NDArray[np.intp],
     kept: NDArray[np.bool_],
     yaw: float,
+    near: NDArray[np.float64],
+    tie: float,
     slab: float,
     cell: float,
     same_yaw: float,
@@ -249,7 +295,8 @@ def fit_leaves(
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Per part (rows of ``grouped`` between ``bounds``; the fills between ``fill_bounds``, where
     ``kept``: not carved): its row (LEAF_COLUMNS) and its observed and fill point counts (0
-    observed: only virtual points, no shape). A part whose
+    observed: only virtual points, no shape); ``near``: the neighbours' points (k, 2) a round
+    part may face (:func:`choose_yaw`, within ``tie``). A part whose
     columns lie beyond level ``unexplained`` of its shape at more than ``unexplained_points`` is
     refitted with them in its fill (perception.fit's docstring)."""
     nl = len(bounds) - 1
@@ -263,7 +310,9 @@ def fit_leaves(
         ids, col = every[:n_own], every[n_own:]
         fill = fills[fill_bounds[k] : fill_bounds[k + 1]][kept[fill_bounds[k] : fill_bounds[k + 1]]]
         row = rows[k]
-        _shape(allp, ids, fill, yaw, slab, cell, same_yaw, min_semi_axis, exps, factors, margin, row)
+        _shape(
+            allp, ids, fill, yaw, near, tie, slab, cell, same_yaw, min_semi_axis, exps, factors, margin, row
+        )
         if len(col):
             centre, R = _frame(row)
             lv = levels_kernel(allp, col, centre, R, row[4:7].copy(), 2.0 * exps[int(row[7])])[0]
@@ -275,7 +324,22 @@ def fit_leaves(
                 for q in range(len(far)):
                     for d in range(3):
                         more[fill.shape[0] + q, d] = allp[far[q], d]
-                _shape(allp, ids, more, yaw, slab, cell, same_yaw, min_semi_axis, exps, factors, margin, row)
+                _shape(
+                    allp,
+                    ids,
+                    more,
+                    yaw,
+                    near,
+                    tie,
+                    slab,
+                    cell,
+                    same_yaw,
+                    min_semi_axis,
+                    exps,
+                    factors,
+                    margin,
+                    row,
+                )
         centre, R = _frame(row)
         probe = ids[:: max(1, len(ids) // 64)]
         row[11] = mean_level_kernel(allp, probe, centre, R, row[4:7].copy(), 2.0 * exps[int(row[7])])

@@ -11,7 +11,8 @@ wall with no table, and the crowded table at 1280x720. Rendered with
 inside an obstacle (the issue's 99.5 % criterion; the table slab holds the support band) and
 the fraction left out as bounded noise, the object obstacles' total volume against
 plain PCA ellipsoids around the points of each perceived object holding one, the pairs of objects 2 cm or more apart that
-share one obstacle (``merged``), and the obstacle volume over the free gaps between them.
+share one obstacle (``merged``), the obstacle volume over the free gaps between them, and the width
+of the widest slot through each gap that no obstacle enters (``gap_free``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from numpy.typing import NDArray
 from perception.frames import Intrinsics, RGBDFrame
 from perception.synthetic import (
     REALSENSE_640,
+    NoiseModel,
     Scene,
     SceneObject,
     box,
@@ -39,6 +41,7 @@ from perception.workspace import NOISE
 
 HD = Intrinsics(1280, 720, 912.7, 912.7, 639.5, 359.5, 1000.0)
 GAP = 0.02  # m, the free gap between neighbours in the crowded row
+SENSOR = NoiseModel()  # the default sensor model of the renderings
 WALL_ID = 200  # instance id of surfaces that are not ground-truth objects (bin walls, a wall)
 
 
@@ -181,10 +184,11 @@ class Rendering:
     instances: NDArray[np.uint8]
 
 
-def make(kind: str, *, pose: bool = True, seed: int = 0) -> Rendering:
-    """Render one noisy frame of ``kind`` (see :data:`KINDS`); ``pose=False`` leaves the pose out."""
+def make(kind: str, *, pose: bool = True, seed: int = 0, noise: NoiseModel | None = SENSOR) -> Rendering:
+    """Render one frame of ``kind`` (see :data:`KINDS`) with the sensor model ``noise`` (None:
+    exact depth); ``pose=False`` leaves the pose out."""
     scene, T, intr = KINDS[kind]()
-    out = render(scene, intr, T, np.random.default_rng(seed))
+    out = render(scene, intr, T, np.random.default_rng(seed), noise)
     frame = RGBDFrame(out.depth, intr, out.color, T if pose else None, name=kind)
     return Rendering(frame, scene, T, out.instances)
 
@@ -250,7 +254,39 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
         "pca_volume": pca,
         "merged": merged,
         "gap_volume": _gap_volume(result, r, pairs or [], fix),
+        "gap_free": [_gap_free_width(result, r, p, fix) for p in pairs or []],
     }
+
+
+def _gap_slab(r: Rendering, a: int, b: int) -> tuple[float, float, float]:
+    """The free gap between paired objects ``a`` and ``b`` of the crowded row: (x of the row, y of
+    a's side, y of b's side), true base frame."""
+    oa, ob = r.scene.objects[a], r.scene.objects[b]
+    right = oa.T_base_object[1, 3] + oa.mesh().bounds[1][1]
+    left = ob.T_base_object[1, 3] + ob.mesh().bounds[0][1]
+    return float(oa.T_base_object[0, 3]), float(right), float(left)
+
+
+def _gap_free_width(result: Any, r: Rendering, pair: tuple[int, int], fix: NDArray[np.float64]) -> float:
+    """Width (m) of the widest slot through the gap between the pair that no object obstacle
+    enters: planes across the gap every 0.5 mm, each sampled on a 6 cm (along x) by 5 cm (1 cm to
+    6 cm above the table) grid every 5 mm; the longest run of planes with no sample inside."""
+    x, right, left = _gap_slab(r, *pair)
+    ys = np.arange(right, left + 1e-9, 0.0005)
+    gx, gz = np.meshgrid(np.arange(x - 0.03, x + 0.03 + 1e-9, 0.005), np.arange(0.01, 0.06 + 1e-9, 0.005))
+    n = gx.size
+    pts = np.column_stack([np.tile(gx.ravel(), len(ys)), np.repeat(ys, n), np.tile(gz.ravel(), len(ys))])
+    inv = np.linalg.inv(fix)
+    pts = pts @ inv[:3, :3].T + inv[:3, 3]  # into perception's base frame
+    inside = np.zeros(len(pts), dtype=bool)
+    for o in result.objects:
+        inside |= o.shape.contains(pts)
+    free = np.asarray(~inside.reshape(len(ys), n).any(axis=1), dtype=bool).tolist()
+    best = run = 0
+    for f in free:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return max(best - 1, 0) * 0.0005
 
 
 def _gap_volume(result: Any, r: Rendering, pairs: list[tuple[int, int]], fix: NDArray[np.float64]) -> float:
@@ -260,10 +296,7 @@ def _gap_volume(result: Any, r: Rendering, pairs: list[tuple[int, int]], fix: ND
     total = 0.0
     inv = np.linalg.inv(fix)
     for a, b in pairs:
-        oa, ob = r.scene.objects[a], r.scene.objects[b]
-        right = oa.T_base_object[1, 3] + oa.mesh().bounds[1][1]
-        left = ob.T_base_object[1, 3] + ob.mesh().bounds[0][1]
-        x = oa.T_base_object[0, 3]
+        x, right, left = _gap_slab(r, a, b)
         mid = 0.5 * (right + left)
         lo = np.array([x - 0.03, mid - 0.005, 0.01])
         hi = np.array([x + 0.03, mid + 0.005, 0.06])

@@ -52,6 +52,18 @@ def test_every_kind_is_covered_with_a_trusted_support(kind: str, pose: bool) -> 
     assert sc["object_volume"] <= sc["pca_volume"]  # no larger than plain PCA ellipsoids
 
 
+@pytest.mark.parametrize("kind", ["crowded", "top_down", "rolled", "crowded_hd"])
+def test_every_2cm_gap_keeps_a_free_slot_with_exact_depth(kind: str) -> None:
+    """Neighbours 2 cm apart: with exact depth (no flying pixels to cover) a slot at least 5 mm
+    wide through each gap, 6 cm deep and 1-6 cm above the table, is free of every obstacle; the
+    cans' box-like shapes face their neighbours (perception.fit, orientation)."""
+    r = make(kind, noise=None)
+    res = perceive_frame(r.frame)
+    sc = score(res, r, crowded_scene()[1])
+    assert not sc["merged"] and min(sc["gap_free"]) >= 0.005, sc["gap_free"]
+    assert verify_coverage(res).coverage == 1.0
+
+
 def test_bin_walls_are_obstacles_and_its_floor_the_support() -> None:
     r = make("bin")
     res = perceive_frame(r.frame)

@@ -344,41 +344,84 @@ def test_the_compiled_tree_is_the_reference_tree(seed: int) -> None:
     assert sorted(grouped.tolist()) == list(range(len(pts)))
 
 
-@pytest.mark.parametrize("size", [(0.12, 0.05, 0.2), (0.12, 0.08, 0.003)])  # a box; a plate in one slab
-def test_the_compiled_leaf_shape_is_the_hull_and_best_shape_one(size) -> None:
+NEAR = np.column_stack([np.full(50, 0.25), np.linspace(-0.2, 0.1, 50)])  # a neighbour's side at x = 0.25
+
+
+@pytest.mark.parametrize("near", [np.empty((0, 2)), NEAR])
+@pytest.mark.parametrize("size", [(0.12, 0.05, 0.2), (0.12, 0.08, 0.003), (0.07, 0.07, 0.2)])
+def test_the_compiled_leaf_shape_is_the_hull_and_best_shape_one(size, near) -> None:
     """perception.fit_kernels.fit_leaves' shape of a part is the one of the public steps it fuses:
-    the slab hulls of its points and fill, the better of two yaws (the search's and the
-    footprint's), the smallest containing exponent, the scale with the margin; and it contains
-    every point of the part with the margin."""
-    from perception.fit_kernels import fit_leaves
+    the slab hulls of its points and fill, the orientation (choose_yaw: the better of the search's
+    and the footprint's yaws, or facing the neighbour within the tie), the smallest containing
+    exponent, the scale with the margin; and it contains every point of the part with the margin."""
+    from perception.fit_kernels import choose_yaw, fit_leaves
     from perception.geometry import polygon_min_area_yaw
     from perception.hulls import hulls_and_footprint
-    from perception.scaling import best_shape, volume_factors
+    from perception.scaling import volume_factors
 
     rng = np.random.default_rng(5)
     pts = _box_surface(size, [0.1, -0.05, 0], 2000, rng, 0.4).astype(np.float32)
     fill = _box_surface(size, [0.1, -0.05, 0], 100, rng, 0.4)
     ids = np.arange(len(pts))
     exps = (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)
-    margin, yaw = 0.05, 0.1
+    margin, yaw, tie = 0.05, 0.1, 0.05
     rows, counts = fit_leaves(
         pts, len(pts), ids, np.array([0, len(pts)]), fill, np.array([0, len(fill)]),
-        np.ones(len(fill), dtype=bool), yaw, 0.004, 0.001, 0.02, 0.005, np.asarray(exps),
+        np.ones(len(fill), dtype=bool), yaw, near, tie, 0.004, 0.001, 0.02, 0.005, np.asarray(exps),
         volume_factors(exps), margin, 1.25, 2,
     )  # fmt: skip
     verts, foot = hulls_and_footprint(pts, 0.004, ids=ids, extra=fill)
-    yaws = np.array([yaw, polygon_min_area_yaw(foot)])
-    k, mid, half, e, worst, _ = best_shape(verts, yaws, 0.005, exps)
+    chosen, mid, half, e, worst = choose_yaw(
+        verts, yaw, polygon_min_area_yaw(foot), near, tie, 0.02, 0.005, np.asarray(exps), volume_factors(exps)
+    )
     scale = max(worst * (1 + margin) * (1 + 1e-9), 1e-9)
     row = rows[0]
     assert counts[0].tolist() == [len(pts), len(fill)] and row[10] == len(verts)
-    assert (row[0], int(row[7]), row[8]) == (yaws[k], e, scale)
+    assert (row[0], int(row[7]), row[8]) == (chosen, e, scale)
     np.testing.assert_array_equal(row[1:4], mid)
     np.testing.assert_array_equal(row[4:7], np.maximum(half * scale, 0.005))
     c, s = np.cos(row[0]), np.sin(row[0])
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     shape = Superellipsoid(R @ row[1:4], row[4:7], exps[int(row[7])], R)
     assert np.all(shape.level(pts.astype(np.float64)) * (1 + margin) <= 1.0)
+
+
+def _can(radius: float, height: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    a = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0, height, n)
+    side = np.column_stack([radius * np.cos(a), radius * np.sin(a), z])
+    r = radius * np.sqrt(rng.uniform(0, 1, n // 4))
+    b = rng.uniform(0, 2 * np.pi, n // 4)
+    top = np.column_stack([r * np.cos(b), r * np.sin(b), np.full(n // 4, height)])
+    return np.concatenate([side, top])
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 20.0, 45.0, 70.0])
+def test_a_can_faces_its_neighbour_and_a_box_keeps_its_own_yaw(yaw_deg) -> None:
+    """Every square around a disc has the same area, so a can's box-like shape may come out turned
+    anyhow, its corner 41 % of the radius further into the gap; given the neighbour's points, it
+    faces the nearest: its reach towards the neighbour is its semi-axis. A box's yaw is kept."""
+    rng = np.random.default_rng(21)
+    a = np.radians(yaw_deg)
+    d = np.array([np.cos(a), np.sin(a)])
+    along = np.linspace(-0.15, 0.15, 41)  # one point straight across
+    wall = 0.055 * d + along[:, None] * np.array([-d[1], d[0]])  # a flat side 2 cm beyond the can
+    can = _can(0.035, 0.14, 3000, rng)
+    fit = fit_object(can, None, FitConfig(extend_to_table=False, hidden_depth=False), near=wall)
+    (part,) = fit.parts
+    assert np.all(_covered(fit, can, 0.05) <= 1.0 + 1e-9)
+    R, semi = part.shape.rotation, part.shape.semi_axes
+    local = R[:2, :2].T @ d  # the direction to the neighbour in the shape's frame: along an axis
+    assert min(abs(local[0]), abs(local[1])) < 0.03
+    probe = part.shape.center[:2] + np.linspace(0.0, 0.06, 601)[:, None] * d
+    inside = part.shape.contains(np.column_stack([probe, np.full(601, part.shape.center[2])]))
+    assert (
+        np.linspace(0.0, 0.06, 601)[inside].max() <= semi[:2].max() + 1e-3 < 0.055 - 0.01
+    )  # the gap stays open
+    box = _box_surface((0.16, 0.06, 0.1), [0, 0, 0], 3000, rng, 0.3)
+    alone = fit_object(box, None, FitConfig(extend_to_table=False, hidden_depth=False))
+    beside = fit_object(box, None, FitConfig(extend_to_table=False, hidden_depth=False), near=wall * 2.5)
+    np.testing.assert_array_equal(alone.parts[0].shape.rotation, beside.parts[0].shape.rotation)
 
 
 def test_the_table_exponents_take_the_same_levels_as_the_general_path() -> None:
