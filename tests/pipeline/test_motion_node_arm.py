@@ -84,12 +84,10 @@ def test_whole_arm_keeps_the_forearm_out_where_the_tool_alone_does_not(ports, pr
 @pytest.mark.serial  # a 500 Hz driver thread: a CPU-starved 0.1 s pause is a stale joint state (run alone)
 def test_whole_arm_external_driver_following_the_commands(ports, procs) -> None:
     pm, pt = ports(2)
-    # the gap watchdog has its own test (test_motion_node_external.py, at the default 0.05 rad): here
-    # the driver is a Python thread in the test's process, beside its decoding of 1000 commands/s,
-    # and on a noisy host its echo lagged the command by 0.050 rad once (a clean-clone CI run)
-    argv = motion_argv(
-        pm, pt, "--external", "--max-command-gap", "0.1", "--target", *map(str, TARGET), "--json"
-    )
+    # the node at normal priority: its SCHED_FIFO loop and callback threads starved this test's
+    # driver (a normal-priority Python thread) for up to 0.1 s on 2 cores, a stale joint state or
+    # a lagging echo (measured: 1 run in 4 failed with them, none in 8 without)
+    argv = motion_argv(pm, pt, "--external", "--no-realtime", "--target", *map(str, TARGET), "--json")
     motion = procs.start(*argv)
     peer = Peer(pt, pm, commands=True)
     stop = threading.Event()
