@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.cuts import THREE_PIECE_GAIN, THREE_PIECE_RATIO, cut_kernel
-from perception.tree import suborders
+from perception.tree import axis_value, suborders
 
 CUT_BINS = 32  # evenly spaced positions of the three-piece search (perception.cuts.best_cut's default)
 
@@ -172,12 +172,7 @@ def route_all(
         nd = 0
         while info[nd, 3]:
             ax, nt = info[nd, 0], info[nd, 1]
-            if ax == 0:
-                v = points[i, 0] * c + points[i, 1] * s
-            elif ax == 1:
-                v = -points[i, 0] * s + points[i, 1] * c
-            else:
-                v = points[i, 2]
+            v = axis_value(points, i, ax, c, s)
             j = 0
             while j < nt and thr[nd, j] < v:
                 j += 1

@@ -51,10 +51,9 @@ def neighbours(clusters: list[Cluster], reach: float) -> Callable[[int], NDArray
     none = np.empty((0, 2))
     if len(clusters) < 2:
         return lambda k: none
-    sizes = [len(c.points[:: max(1, len(c.points) // PROBE)]) for c in clusters]
-    every = np.concatenate([c.points[:: max(1, len(c.points) // PROBE), :2] for c in clusters]).astype(
-        np.float64
-    )
+    probes = [c.points[:: max(1, len(c.points) // PROBE), :2] for c in clusters]
+    sizes = [len(p) for p in probes]
+    every = np.concatenate(probes).astype(np.float64)
     ends = np.cumsum(sizes)
     starts = ends - sizes
     lo, hi = np.minimum.reduceat(every, starts, axis=0), np.maximum.reduceat(every, starts, axis=0)

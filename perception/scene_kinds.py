@@ -224,9 +224,7 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
         if len(pix) == 0:
             continue
         pts = flat_points(g.depth, pix, g.intrinsics, g.stride, result.T_base_camera).astype(np.float64)
-        inside = np.zeros(len(pts), dtype=bool)
-        for o in result.obstacles:
-            inside |= o.shape.contains(pts)
+        inside = _inside(result.obstacles, pts)
         noise = (g.codes.reshape(-1)[pix] == NOISE) & ~inside  # left out as bounded noise
         per.append(
             {
@@ -247,15 +245,34 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
         for a, b in (pairs or [])
         if a in owner and b in owner and owner[a] == owner[b] > 0
     ]
+    to_perceived = np.asarray(
+        np.linalg.inv(fix), dtype=np.float64
+    )  # the gap samples are placed in the true base frame
     return {
         "objects": per,
         "min_inside": min((float(o["inside"]) for o in per), default=1.0),
         "object_volume": object_volume,
         "pca_volume": pca,
         "merged": merged,
-        "gap_volume": _gap_volume(result, r, pairs or [], fix),
-        "gap_free": [_gap_free_width(result, r, p, fix) for p in pairs or []],
+        "gap_volume": _gap_volume(result, r, pairs or [], to_perceived),
+        "gap_free": [_gap_free_width(result, r, p, to_perceived) for p in pairs or []],
     }
+
+
+def _inside(obstacles: Any, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Which points (k, 3) are inside at least one of the obstacles (their frame)."""
+    inside = np.zeros(len(points), dtype=bool)
+    for o in obstacles:
+        inside |= o.shape.contains(points)
+    return inside
+
+
+def _in_objects(
+    result: Any, points: NDArray[np.float64], to_perceived: NDArray[np.float64]
+) -> NDArray[np.bool_]:
+    """Which points (k, 3; true base frame) are inside an object obstacle of ``result``;
+    ``to_perceived``: true base frame -> perception's."""
+    return _inside(result.objects, points @ to_perceived[:3, :3].T + to_perceived[:3, 3])
 
 
 def _gap_slab(r: Rendering, a: int, b: int) -> tuple[float, float, float]:
@@ -267,7 +284,9 @@ def _gap_slab(r: Rendering, a: int, b: int) -> tuple[float, float, float]:
     return float(oa.T_base_object[0, 3]), float(right), float(left)
 
 
-def _gap_free_width(result: Any, r: Rendering, pair: tuple[int, int], fix: NDArray[np.float64]) -> float:
+def _gap_free_width(
+    result: Any, r: Rendering, pair: tuple[int, int], to_perceived: NDArray[np.float64]
+) -> float:
     """Width (m) of the widest slot through the gap between the pair that no object obstacle
     enters: planes across the gap every 0.5 mm, each sampled on a 6 cm (along x) by 5 cm (1 cm to
     6 cm above the table) grid every 5 mm; the longest run of planes with no sample inside."""
@@ -276,11 +295,7 @@ def _gap_free_width(result: Any, r: Rendering, pair: tuple[int, int], fix: NDArr
     gx, gz = np.meshgrid(np.arange(x - 0.03, x + 0.03 + 1e-9, 0.005), np.arange(0.01, 0.06 + 1e-9, 0.005))
     n = gx.size
     pts = np.column_stack([np.tile(gx.ravel(), len(ys)), np.repeat(ys, n), np.tile(gz.ravel(), len(ys))])
-    inv = np.linalg.inv(fix)
-    pts = pts @ inv[:3, :3].T + inv[:3, 3]  # into perception's base frame
-    inside = np.zeros(len(pts), dtype=bool)
-    for o in result.objects:
-        inside |= o.shape.contains(pts)
+    inside = _in_objects(result, pts, to_perceived)
     free = np.asarray(~inside.reshape(len(ys), n).any(axis=1), dtype=bool).tolist()
     best = run = 0
     for f in free:
@@ -289,21 +304,18 @@ def _gap_free_width(result: Any, r: Rendering, pair: tuple[int, int], fix: NDArr
     return max(best - 1, 0) * 0.0005
 
 
-def _gap_volume(result: Any, r: Rendering, pairs: list[tuple[int, int]], fix: NDArray[np.float64]) -> float:
+def _gap_volume(
+    result: Any, r: Rendering, pairs: list[tuple[int, int]], to_perceived: NDArray[np.float64]
+) -> float:
     """Obstacle volume (m^3, Monte Carlo) in the free slabs between the paired objects: the
     middle 1 cm of each gap (along y), 1 cm to 6 cm above the table, 6 cm along x."""
     rng = np.random.default_rng(0)
     total = 0.0
-    inv = np.linalg.inv(fix)
     for a, b in pairs:
         x, right, left = _gap_slab(r, a, b)
         mid = 0.5 * (right + left)
         lo = np.array([x - 0.03, mid - 0.005, 0.01])
         hi = np.array([x + 0.03, mid + 0.005, 0.06])
-        pts = lo + rng.random((2000, 3)) * (hi - lo)
-        pts = pts @ inv[:3, :3].T + inv[:3, 3]  # into perception's base frame
-        inside = np.zeros(len(pts), dtype=bool)
-        for o in result.objects:
-            inside |= o.shape.contains(pts)
+        inside = _in_objects(result, lo + rng.random((2000, 3)) * (hi - lo), to_perceived)
         total += float(inside.mean()) * float(np.prod(hi - lo))
     return total

@@ -113,6 +113,17 @@ def _pieces(local_axis: NDArray[np.float64], thresholds: tuple[float, ...]) -> N
     return np.searchsorted(np.asarray(thresholds), local_axis, side="left")
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def axis_value(points: NDArray[np.floating], i: int, ax: int, c: float, s: float) -> float:
+    """Coordinate ``ax`` of point ``i`` in the frame rotated about z by the yaw of cosine ``c`` and
+    sine ``s`` (the arithmetic of :func:`perception.scaling.yawed`): where the cuts route it."""
+    if ax == 0:
+        return points[i, 0] * c + points[i, 1] * s
+    if ax == 1:
+        return -points[i, 0] * s + points[i, 1] * c
+    return points[i, 2]
+
+
 @numba.njit(cache=True, nogil=True)
 def _partition(
     points: NDArray[np.floating], ids: NDArray[np.intp], yaw: float, ax: int, thresholds: NDArray[np.float64]
@@ -125,13 +136,7 @@ def _partition(
     piece = np.empty(n, dtype=np.int64)
     bounds = np.zeros(nt + 2, dtype=np.intp)
     for q in range(n):
-        i = ids[q]
-        if ax == 0:
-            v = points[i, 0] * c + points[i, 1] * s
-        elif ax == 1:
-            v = -points[i, 0] * s + points[i, 1] * c
-        else:
-            v = points[i, 2]
+        v = axis_value(points, ids[q], ax, c, s)
         k = 0
         while k < nt and thresholds[k] < v:
             k += 1

@@ -200,6 +200,9 @@ def test_fit_config_out_of_range_is_refused() -> None:
         FitConfig(exponents=(0.5, 2.0))
     with pytest.raises(ConfigError, match="margin"):
         FitConfig(margin=-0.1)
+    for name, bad in (("neighbour_tie", -0.01), ("neighbour_tie", float("nan")), ("neighbour_range", -1.0)):
+        with pytest.raises(ConfigError, match=name):
+            FitConfig(**{name: bad})
 
 
 def test_non_finite_points_are_refused() -> None:
