@@ -103,7 +103,8 @@ def test_perception_killed_then_restarted(ports, procs) -> None:
     try:
         moving = wait(lambda s: s.status == "moving" and len(s.obstacles) > 3, 60)
         # a late joiner gets the latest set from perception's queryable: the set the motion applies
-        replies = bus.get("ppc/obstacles", timeout=2.0)
+        # the query returns with the reply; 10 s only bounds it (a CI run under load got none in 2 s)
+        replies = bus.get("ppc/obstacles", timeout=10.0)
         assert len(replies) == 1
         latest = ObstacleSet.from_bytes(replies[0])
         assert set(latest.ids()) == set(moving.obstacles) and "table" in moving.obstacles
