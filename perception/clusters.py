@@ -33,7 +33,9 @@ class ClusterOptions:
     noise_extent: float  # noise spans at most this
     noise_attach: float = 0.01  # m: a noise piece this close to a component's point joins it
     noise_cell: float = 0.015  # m: noise outside every obstacle gets one box per cube this size ...
-    noise_boxes: int = 48  # ... at most this many boxes a frame
+    noise_boxes: int = 48  # ... at most this many boxes a frame (the cube doubles until they fit ...
+    noise_cell_max: float = 0.12  # m ... up to this) ...
+    noise_semi_axis: float = 0.002  # m, ... each at least this wide each way (one flying pixel: 4.5 mm)
     margin: float = 0.05  # the fit's margin: a joined noise point keeps it (level * (1 + margin) <= 1)
 
 
@@ -268,10 +270,12 @@ def cover_noise(
     opts: ClusterOptions,
 ) -> list[Cluster]:
     """The noise left after the fit, covered where it can be at a small cost: a NOISE point inside
-    an obstacle (within the fit's margin for an object) joins it (its cluster takes the pixel: OBJECT, or SLAB for the
-    table, owner 0); the others are boxed, one box per ``noise_cell`` cube of the fit frame they
-    fall in (so that no box spans a 2 cm gap between neighbours, and a few isolated pixels of one
-    surface share one), at most ``noise_boxes`` boxes, the cubes with most points first. Returns the
+    an obstacle (within the fit's margin for an object) joins it (its cluster takes the pixel:
+    OBJECT, or SLAB for the table, owner 0); the others are boxed, one box per ``noise_cell`` cube
+    of the fit frame they fall in (so that no box spans a 2 cm gap between neighbours, and a few
+    isolated pixels of one surface share one; doubled, up to ``noise_cell_max``, while more than
+    ``noise_boxes`` cubes are occupied), at most ``noise_boxes`` boxes, the cubes with most points
+    first. Returns the
     box clusters (to fit with :func:`perception.fit.fit_box`); what is not boxed stays NOISE.
     ``shapes``: (owner, shape) pairs, owner the 1-based cluster index or 0 for the table, base frame
     (the obstacles as reported: the test is the one verification repeats)."""
@@ -303,18 +307,27 @@ def cover_noise(
     left = np.flatnonzero(owner < 0)
     if len(left) == 0 or opts.noise_boxes <= 0:
         return []
-    return cube_boxes(pix[left], pts[left], opts.noise_cell, opts.noise_boxes)
+    return cube_boxes(pix[left], pts[left], opts.noise_cell, opts.noise_boxes, opts.noise_cell_max)
 
 
-def cube_boxes(pix: NDArray[np.intp], pts: NDArray[np.float32], cell: float, limit: int) -> list[Cluster]:
+def cube_boxes(
+    pix: NDArray[np.intp], pts: NDArray[np.float32], cell: float, limit: int, coarsest: float | None = None
+) -> list[Cluster]:
     """Points ``pts`` (k, 3, fit frame) of the pixels ``pix`` grouped by the ``cell`` cube they fall
     in, one box cluster per cube (its points' box: :func:`perception.fit.fit_box` contains them), at
-    most ``limit`` of them, the cubes with most points first (in cube order)."""
+    most ``limit`` of them, the cubes with most points first (in cube order). When more cubes are
+    occupied the cube doubles, up to ``coarsest`` (None: ``cell``): a frame with more flying pixels
+    than fine boxes gets coarser ones, not points left out."""
     if len(pix) == 0 or limit <= 0:
         return []
-    cell_idx = np.floor(pts.astype(np.float64) / cell).astype(np.int64) + (1 << 20)
-    key = (cell_idx[:, 0] << 42) | (cell_idx[:, 1] << 21) | cell_idx[:, 2]  # cubes within +-15 km
-    _, which, counts = np.unique(key, return_inverse=True, return_counts=True)
+    top = cell if coarsest is None else max(coarsest, cell)
+    while True:
+        cell_idx = np.floor(pts.astype(np.float64) / cell).astype(np.int64) + (1 << 20)
+        key = (cell_idx[:, 0] << 42) | (cell_idx[:, 1] << 21) | cell_idx[:, 2]  # cubes within +-15 km
+        _, which, counts = np.unique(key, return_inverse=True, return_counts=True)
+        if len(counts) <= limit or 2.0 * cell > top * (1.0 + 1e-9):
+            break
+        cell *= 2.0
     srt = np.argsort(which, kind="stable")  # the points cube by cube, then one pass for their boxes
     sel, q = pix[srt], np.ascontiguousarray(pts[srt])
     ends = np.cumsum(counts)

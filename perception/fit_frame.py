@@ -21,9 +21,10 @@ from numpy.typing import NDArray
 
 from motion.superellipsoid import Superellipsoid
 from perception.cloud import seen_through
-from perception.clusters import Cluster, FrameState
+from perception.clusters import Cluster, ClusterOptions, FrameState
 from perception.fit import FitConfig, FittedPart, ObjectFit, box_shapes, fit_object
 from perception.fit_kernels import take_core
+from perception.flying import NONE, Apart, gather, on_surface, set_apart
 from perception.geometry import invert
 from perception.pool import default_workers, run_ordered
 from perception.result import PerceivedObstacle, obstacle_id
@@ -40,22 +41,34 @@ def _volume_factors(m: float) -> tuple[float, float]:
     return math.gamma(1 + e) ** 3, math.gamma(1 + 3 * e)
 
 
-PROBE = 400  # points of each cluster a neighbour offers
+PROBE = 1600  # points of each cluster a neighbour offers (with 400 the nearest one on a box's face
+# lay up to 1 cm off the foot of the normal from a can 4.5 cm away: the can faced it turned 13 deg)
 
 
-def neighbours(clusters: list[Cluster], reach: float) -> Callable[[int], NDArray[np.float64]]:
+def neighbours(
+    clusters: list[Cluster],
+    reach: float,
+    surface: Callable[[NDArray[np.intp]], NDArray[np.bool_]] | None = None,
+) -> Callable[[int], NDArray[np.float64]]:
     """For cluster k, ``neighbours(...)(k)``: horizontal positions (n, 2; fit frame) of a probe
     (``PROBE`` points) of every other cluster whose footprint box is within ``reach`` (m) of its
-    own, the points a round part of it faces (perception.fit.fit_object's ``near``). The boxes
-    are found here, each cluster's points gathered when asked (on the fit's worker)."""
+    own, the points a round part of it faces (perception.fit.fit_object's ``near``); ``surface``:
+    grid pixels -> which are on a surface (a part faces its neighbours' surfaces, not their flying
+    pixels; a cluster with none on a surface keeps its whole probe). The boxes are found here,
+    each cluster's points gathered when asked (on the fit's worker)."""
     none = np.empty((0, 2))
     if len(clusters) < 2:
         return lambda k: none
-    probes = [c.points[:: max(1, len(c.points) // PROBE), :2] for c in clusters]
-    sizes = [len(p) for p in probes]
-    every = np.concatenate(probes).astype(np.float64)
-    ends = np.cumsum(sizes)
-    starts = ends - sizes
+    steps = [max(1, len(c.points) // PROBE) for c in clusters]
+    every = np.concatenate([c.points[::n, :2] for c, n in zip(clusters, steps)]).astype(np.float64)
+    sizes = np.array([-(-len(c.points) // n) for c, n in zip(clusters, steps)])
+    starts = np.cumsum(sizes) - sizes
+    if surface is not None:  # one call over every probe
+        on = surface(np.concatenate([c.pixels[::n] for c, n in zip(clusters, steps)]))
+        on |= np.repeat(np.add.reduceat(on, starts) == 0, sizes)
+        every, sizes = every[on], np.add.reduceat(on, starts)
+        starts = np.cumsum(sizes) - sizes
+    ends = starts + sizes
     lo, hi = np.minimum.reduceat(every, starts, axis=0), np.maximum.reduceat(every, starts, axis=0)
     apart = np.maximum(np.maximum(lo[:, None] - hi[None], lo[None] - hi[:, None]), 0.0)
     near = np.hypot(apart[..., 0], apart[..., 1]) <= reach
@@ -96,8 +109,13 @@ def _to_base(T: NDArray[np.float64], parts: list[_Part], margin: float) -> list[
 
 
 def fit_clusters(
-    f: FrameState, clusters: list[Cluster], fit_config: FitConfig, workers: int, codes: NDArray[np.uint8]
-) -> tuple[list[PerceivedObstacle], list[float]]:
+    f: FrameState,
+    clusters: list[Cluster],
+    fit_config: FitConfig,
+    workers: int,
+    codes: NDArray[np.uint8],
+    apart_distance: float = 0.0,
+) -> tuple[list[PerceivedObstacle], list[float], Apart]:
     """Superellipsoids around every cluster, in the base frame (obstacles in cluster order, an
     object's parts in its fit's order), and each cluster's fit time (ms; 0 for a box); its pixels
     marked OBJECT. The searched objects are fitted on ``workers`` threads (0: the default,
@@ -111,20 +129,25 @@ def fit_clusters(
 
     flat_codes = codes.reshape(-1)
 
-    nearby = neighbours(clusters, fit_config.neighbour_range)
+    z, valid = np.ascontiguousarray(f.z), np.ascontiguousarray(f.valid)
+    nearby = neighbours(
+        clusters, fit_config.neighbour_range, lambda p: on_surface(p, z, valid, apart_distance)
+    )
+    aparts = [NONE] * len(clusters)
+    kept: dict[int, tuple[NDArray[np.intp], NDArray[np.float32]]] = {}
 
     def searched(k: int) -> ObjectFit:
         c = clusters[k]
+        pixels, points, aparts[k] = set_apart(c, z, valid, apart_distance)  # its flying pixels out
+        kept[k] = pixels, points  # the cluster's own after the pool
         # the core (the rest: attached flying pixels and rim) read and the pixels marked OBJECT in
         # one compiled pass (the fit reads the mask, not the codes); on a worker: the clusters'
         # pixels are disjoint, so each thread reads and writes only its own
-        core, plain = take_core(flat_codes, c.pixels, CANDIDATE, OBJECT)
+        core, plain = take_core(flat_codes, pixels, CANDIDATE, OBJECT)
         mask = None if plain else core
         if c.standing:
-            return fit_object(
-                c.points, c.mid[:2] - cam_in_fit[:2], fit_config, free, core=mask, near=nearby(k)
-            )
-        return fit_object(c.points, None, free_cfg, None, core=mask, near=nearby(k))
+            return fit_object(points, c.mid[:2] - cam_in_fit[:2], fit_config, free, core=mask, near=nearby(k))
+        return fit_object(points, None, free_cfg, None, core=mask, near=nearby(k))
 
     jobs = [k for k, c in enumerate(clusters) if c.box is None]
     boxed = [k for k, c in enumerate(clusters) if c.box is not None]
@@ -146,10 +169,12 @@ def fit_clusters(
 
     weights = [len(clusters[k].points) for k in jobs]
     fitted = run_ordered(searched, jobs, weights, default_workers(workers), box_all)
+    for k, (pixels, points) in kept.items():
+        clusters[k].pixels, clusters[k].points = pixels, points
     it = iter(fitted)
     done = [fit if fit is not None else next(it) for fit in fits]  # the searched ones in cluster order
     parts = [(k + 1, clusters[k], p, part) for k, fit in enumerate(done) for p, part in enumerate(fit.parts)]
-    return _to_base(T_base_fit, parts, fit_config.margin), [fit.ms for fit in done]
+    return _to_base(T_base_fit, parts, fit_config.margin), [fit.ms for fit in done], gather(aparts)
 
 
 def noise_obstacles(
@@ -162,7 +187,9 @@ def noise_obstacles(
         return []
     lo = np.array([c.box[0] for c in boxed], dtype=np.float64)  # type: ignore[index]
     hi = np.array([c.box[1] for c in boxed], dtype=np.float64)  # type: ignore[index]
-    centres, axes, m, _ = box_shapes(lo, hi, fit_config)
+    centres, axes, m, _ = box_shapes(
+        lo, hi, replace(fit_config, min_semi_axis=ClusterOptions.noise_semi_axis)
+    )
     R, t = T[:3, :3], T[:3, 3]
     centres = (R @ centres[:, :, None])[:, :, 0] + t
     rotations = R @ np.broadcast_to(np.eye(3), (len(boxed), 3, 3))

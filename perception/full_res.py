@@ -14,16 +14,17 @@ s-th pixel; this pass then makes the contract hold for **every** pixel of the im
    depth jump ``jump_abs + jump_rel * depth``; else among the 4x4 grid pixels around) as the one
    that may take it. The self-filter (``robot_mask``) then marks ROBOT every such candidate on the
    robot's body, as it does on the grid (before any containment);
-3. a pending point whose object can take it grows it: the part of that object with the lowest
-   level at the point is scaled about its centre by ``level * (1 + margin) * (1 + 1e-9)``.
-   ``level`` is homogeneous of degree one in ``p - c``, so the point ends at level
-   ``<= 1 / (1 + margin)``, and scaling by a factor >= 1 only grows the shape: every point it held
+3. a pending point whose object can take it grows it (:func:`perception.flying.grow_to_take`,
+   as the grid's flying pixels): the part of that object with the lowest level at the point is
+   scaled about its centre by ``level * (1 + margin) * (1 + 1e-9)``. ``level`` is homogeneous
+   of degree one in ``p - c``, so the point ends at level ``<= 1 / (1 + margin)``, and scaling by a factor >= 1 only grows the shape: every point it held
    (the grid's, the full-resolution ones already inside) stays inside. A growth is accepted only
    while the part's largest semi-axis grows by at most ``max_grow`` (5 mm: a quarter of the 2 cm
    free gap between neighbours, so two grown neighbours still leave 1 cm free);
 4. a point still pending that lies inside any obstacle after all joins it (as the grid's noise
    does, :func:`perception.clusters.cover_noise`); the rest is boxed like the grid's noise
-   (:func:`perception.clusters.cube_boxes`, one small box per 1.5 cm cube, at most ``boxes``);
+   (:func:`perception.clusters.cube_boxes`, one small box per 1.5 cm cube, coarser while more
+   are occupied, at most ``boxes``);
    only what no box takes is NOISE, counted (each such point lies in one 1.5 cm cube).
 
 So at the end every full-resolution workspace pixel is OUTSIDE, ROBOT, NOISE (counted), or has an
@@ -34,24 +35,23 @@ box), which :func:`perception.result.verify_coverage` re-tests from the obstacle
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from motion.superellipsoid import Superellipsoid, levels
+from motion.superellipsoid import Superellipsoid
 from perception.classify import classify
 from perception.cloud import flat_points, rays, valid_mask
 from perception.clusters import Cluster, ClusterOptions, FrameState, cube_boxes
 from perception.fit import fit_box
+from perception.flying import MAX_GROW, grow_to_take
 from perception.frames import Intrinsics, RGBDFrame
 from perception.geometry import invert
 from perception.result import Grid, PerceivedObstacle, PerceptionResult, to_frame
 from perception.workspace import CANDIDATE, NOISE, OBJECT, ROBOT, Workspace
-
-MAX_GROW = 0.005  # m: a part grows by at most this on its largest semi-axis (a quarter of a 2 cm gap)
 
 
 @dataclass
@@ -295,15 +295,9 @@ def top_up(
     shapes = [sh for _, grp in groups for sh in grp]
     if len(pend) and shapes:  # every pending point against every shape at once (a few hundred)
         owner_of = np.repeat(np.arange(1, len(groups) + 1), [len(grp) for _, grp in groups])
-        lev = levels(shapes, flat_points(z, cand[pend], f.intr, 1, T).astype(np.float64))  # (S, P)
-        wants = -1 - got[pend]
-        mine = np.where(owner_of[:, None] == wants[None, :], lev, np.inf)  # its object's parts
-        best = np.argmin(mine, axis=0)
-        need = mine[best, np.arange(len(pend))] * (1.0 + margin) * (1.0 + 1e-9)
-        cap = 1.0 + max_grow / np.array([float(sh.semi_axes.max()) for sh in shapes])
-        take = (wants > 0) & (need <= cap[best])
-        factor = np.ones(len(shapes))
-        np.maximum.at(factor, best[take], need[take])
+        wants = (-1 - got[pend]).astype(np.int64)
+        pts = flat_points(z, cand[pend], f.intr, 1, T).astype(np.float64)
+        take, factor, lev = grow_to_take(shapes, owner_of, pts, wants, margin, max_grow)  # lev: (S, P)
         for q in np.flatnonzero(factor > 1.0).tolist():
             k = int(owner_of[q])
             parts = grown.setdefault(k, list(groups[k - 1][1]))
@@ -327,7 +321,8 @@ def top_up(
     span = 0.0
     if len(left):
         fit_pts = flat_points(z, cand[left], f.intr, 1, invert(f.T_camera_fit))
-        new_boxes = cube_boxes(left, fit_pts, 0.015, boxes)  # pixels: positions in cand, for now
+        cells = ClusterOptions.noise_cell, ClusterOptions.noise_cell_max
+        new_boxes = cube_boxes(left, fit_pts, cells[0], boxes, cells[1])  # pixels: positions in cand, for now
         for b, c in enumerate(new_boxes, start=len(groups) + 1):
             got[c.pixels] = b
             c.pixels = cand[c.pixels]
@@ -397,9 +392,10 @@ def full_resolution(
                 objects[n].stats["full_res_scale"] = float(shape.semi_axes[0] / objects[n].shape.semi_axes[0])
                 objects[n].stats["volume"] = shape.volume()
                 objects[n].shape = shape
+    tiny = replace(config.fit, min_semi_axis=ClusterOptions.noise_semi_axis)
     for j, c in enumerate(full.new_boxes, start=len(noise) + 1):
         assert c.box is not None
-        part = fit_box(c.box[0], c.box[1], len(c.points), config.fit)
+        part = fit_box(c.box[0], c.box[1], len(c.points), tiny)  # as the grid's noise boxes
         shape = to_frame(part.shape, T_base_fit, validate=False)
         noise.append(PerceivedObstacle(f"noise{j}", "object", shape, None, 0, len(c.points), {}, False))
     return full

@@ -91,7 +91,10 @@ def _bfs(
         i = p // w
         j = p - i * w
         dp = depth[p]
-        found = 0  # the first labelled 8-neighbour (raster order) within the jump
+        # the labelled 8-neighbour nearest in depth, within the jump: a can's side seen edge-on
+        # borders both the can and the top of a box in front of it (8 cm nearer), and is the can's
+        found = 0
+        best = np.inf
         for a in range(max(i - 1, 0), min(i + 2, h)):
             row = a * w
             for b in range(max(j - 1, 0), min(j + 2, w)):
@@ -99,11 +102,10 @@ def _bfs(
                 if codes[q] != labelled:  # the byte first: most seeds' neighbours are bare table
                     continue
                 lq = out[q]
-                if lq > 0 and dist[q] == 0 and abs(dp - depth[q]) < jump_abs + jump_rel * depth[q]:
+                jump = abs(dp - depth[q])
+                if lq > 0 and dist[q] == 0 and jump < jump_abs + jump_rel * depth[q] and jump < best:
                     found = lq
-                    break
-            if found:
-                break
+                    best = jump
         if found:
             out[p] = found
             dist[p] = 1

@@ -41,6 +41,7 @@ from perception.clusters import Cluster, ClusterOptions, FrameState, components,
 from perception.errors import ConfigError, FrameError
 from perception.fit import FitConfig
 from perception.fit_frame import fit_clusters, noise_obstacles
+from perception.flying import settle
 from perception.frames import RGBDFrame
 from perception.full_res import full_resolution
 from perception.geometry import invert
@@ -102,6 +103,9 @@ class PerceptionConfig:
     support_tolerance: float = 0.012  # points this close to the support plane are on it (exempt)
     noise_extent: float = 0.10  # m, a noise component spans at most this (and < segment.min_pixels)
     noise_attach: float = 0.01  # m, a noise piece this near a component's point joins it (half a 2 cm gap)
+    flying_apart: float = (
+        0.005  # m, an object point with no neighbour this close in depth is fitted apart; 0: never
+    )
     robot_in_view: bool = False  # the robot can be in view: warn when a frame comes without its joints
     table: TableConfig = field(default_factory=TableConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
@@ -122,6 +126,7 @@ class PerceptionConfig:
         number("support_tolerance", self.support_tolerance, ConfigError, positive=True, maximum=0.1)
         number("noise_extent", self.noise_extent, ConfigError, minimum=0.0, maximum=0.5)
         number("noise_attach", self.noise_attach, ConfigError, minimum=0.0, maximum=0.05)
+        number("flying_apart", self.flying_apart, ConfigError, minimum=0.0, maximum=0.05)
         number("track_distance", self.track_distance, ConfigError, positive=True)
         if self.workspace is not None and not isinstance(self.workspace, Workspace):
             raise ConfigError(f"workspace: expected a Workspace box, got {self.workspace!r}")
@@ -237,14 +242,6 @@ def _classes(f: FrameState, config: PerceptionConfig, robot_mask: RobotMask | No
     return codes
 
 
-def _fit(
-    f: FrameState, clusters: list[Cluster], config: PerceptionConfig, codes: NDArray[np.uint8]
-) -> tuple[list[PerceivedObstacle], list[float]]:
-    """Superellipsoids around every cluster, in the base frame; its pixels marked OBJECT (on
-    ``workers`` threads: perception.fit_frame)."""
-    return fit_clusters(f, clusters, config.fit, config.workers, codes)
-
-
 def perceive_frame(
     frame: RGBDFrame,
     config: PerceptionConfig | None = None,
@@ -271,7 +268,8 @@ def perceive_frame(
     )
     clusters, n_noise, noise_span = components(f, codes, opts)
     t_segment = time.perf_counter()
-    objects, fit_ms = _fit(f, clusters, config, codes)
+    objects, fit_ms, apart = fit_clusters(f, clusters, config.fit, config.workers, codes, config.flying_apart)
+    n_noise += settle(f, codes, clusters, objects, apart, config.fit.margin)
     noise: list[PerceivedObstacle] = []
     boxed: list[Cluster] = []
     if n_noise:  # the noise inside an obstacle joins it, the rest is boxed (perception.clusters)
