@@ -315,7 +315,7 @@ def fit_object(
     free: Visibility | None = None,
     loose: NDArray[np.floating] | None = None,
     core: NDArray[np.bool_] | None = None,
-    near: NDArray[np.float64] | None = None,
+    near: NDArray[np.floating] | None = None,
 ) -> ObjectFit:
     """Fit one object's observed points (k, 3), table frame, with up to ``max_parts`` superellipsoids.
 

@@ -49,24 +49,25 @@ def neighbours(
     clusters: list[Cluster],
     reach: float,
     surface: Callable[[NDArray[np.intp]], NDArray[np.bool_]] | None = None,
-) -> Callable[[int], NDArray[np.float64]]:
-    """For cluster k, ``neighbours(...)(k)``: horizontal positions (n, 2; fit frame) of a probe
+) -> Callable[[int], NDArray[np.float32]]:
+    """For cluster k, ``neighbours(...)(k)``: horizontal positions (n, 2; fit frame, float32) of a probe
     (``PROBE`` points) of every other cluster whose footprint box is within ``reach`` (m) of its
     own, the points a round part of it faces (perception.fit.fit_object's ``near``); ``surface``:
     grid pixels -> which are on a surface (a part faces its neighbours' surfaces, not their flying
     pixels; a cluster with none on a surface keeps its whole probe). The boxes are found here,
     each cluster's points gathered when asked (on the fit's worker)."""
-    none = np.empty((0, 2))
+    none = np.empty((0, 2), dtype=np.float32)
     if len(clusters) < 2:
         return lambda k: none
     steps = [max(1, len(c.points) // PROBE) for c in clusters]
-    every = np.concatenate([c.points[::n, :2] for c, n in zip(clusters, steps)]).astype(np.float64)
+    every = np.concatenate([c.points[::n, :2] for c, n in zip(clusters, steps)])  # float32: fit_object widens
     sizes = np.array([-(-len(c.points) // n) for c, n in zip(clusters, steps)])
     starts = np.cumsum(sizes) - sizes
     if surface is not None:  # one call over every probe
         on = surface(np.concatenate([c.pixels[::n] for c, n in zip(clusters, steps)]))
         on |= np.repeat(np.add.reduceat(on, starts) == 0, sizes)
-        every, sizes = every[on], np.add.reduceat(on, starts)
+        # compress: a boolean index of a (n, 2) array costs 10 times more (numpy 2)
+        every, sizes = np.compress(on, every, axis=0), np.add.reduceat(on, starts)
         starts = np.cumsum(sizes) - sizes
     ends = starts + sizes
     lo, hi = np.minimum.reduceat(every, starts, axis=0), np.maximum.reduceat(every, starts, axis=0)
