@@ -51,20 +51,25 @@ MAX_GROW = 0.005  # m: a part grows by at most this on its largest semi-axis (a 
 def _apart(
     z: NDArray[np.float32], valid: NDArray[np.bool_], pixels: NDArray[np.intp], distance: np.float32
 ) -> NDArray[np.bool_]:
-    """Which of ``pixels`` (flat) have no valid 8-neighbour within ``distance`` (m) in depth."""
+    """Which of ``pixels`` (flat) have no valid 8-neighbour within ``distance`` (m) in depth (a
+    row's first and last pixel also compare with the flat index before and after: at worst one is
+    not set apart)."""
     h, w = z.shape
     zf, vf = z.reshape(-1), valid.reshape(-1)
+    n = len(zf)
     out = np.zeros(len(pixels), dtype=np.bool_)
     for t in range(len(pixels)):
         p = pixels[t]
         d = zf[p]
-        j = p % w
-        # most points lie on a surface: a row neighbour within the distance settles them
-        if j > 0 and vf[p - 1] and abs(zf[p - 1] - d) <= distance:
+        # most points lie on a surface: a row neighbour within the distance settles them (the
+        # pixel before a row's first is the last of the row above: at worst a point kept in its
+        # part, as before; no division on this path, it was most of the cost)
+        if p > 0 and vf[p - 1] and abs(zf[p - 1] - d) <= distance:
             continue
-        if j < w - 1 and vf[p + 1] and abs(zf[p + 1] - d) <= distance:
+        if p < n - 1 and vf[p + 1] and abs(zf[p + 1] - d) <= distance:
             continue
         i = p // w
+        j = p - i * w
         near = False
         for a in range(max(i - 1, 0), min(i + 2, h)):
             if a == i:
