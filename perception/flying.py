@@ -9,8 +9,8 @@ the can by about that much on every side, into the gap to its neighbour).
 
 So a point of an object with no valid 8-neighbour on the grid within ``distance`` in depth (a
 mix of two surfaces, off both; a surface's neighbours are about a pixel's width apart; the
-segmentation may have coded it GRAZING, or grown it in as a small piece) is *apart*: it takes no part in the fit, and is covered after it, the cheapest way first
-(:func:`settle`):
+segmentation may have coded it GRAZING, or grown it in as a small piece) is *apart*: it takes no
+part in the fit, and is covered after it, the cheapest way first (:func:`settle`):
 
 1. the part of its own object with the lowest level at the point grows about its centre by
    ``level * (1 + margin) * (1 + 1e-9)``, if that adds at most ``max_grow`` to its largest

@@ -17,15 +17,15 @@ s-th pixel; this pass then makes the contract hold for **every** pixel of the im
 3. a pending point whose object can take it grows it (:func:`perception.flying.grow_to_take`,
    as the grid's flying pixels): the part of that object with the lowest level at the point is
    scaled about its centre by ``level * (1 + margin) * (1 + 1e-9)``. ``level`` is homogeneous
-   of degree one in ``p - c``, so the point ends at level ``<= 1 / (1 + margin)``, and scaling by a factor >= 1 only grows the shape: every point it held
-   (the grid's, the full-resolution ones already inside) stays inside. A growth is accepted only
-   while the part's largest semi-axis grows by at most ``max_grow`` (5 mm: a quarter of the 2 cm
-   free gap between neighbours, so two grown neighbours still leave 1 cm free);
+   of degree one in ``p - c``, so the point ends at level ``<= 1 / (1 + margin)``, and scaling
+   by a factor >= 1 only grows the shape: every point it held (the grid's, the full-resolution
+   ones already inside) stays inside. A growth is accepted only while the part's largest
+   semi-axis grows by at most ``max_grow`` (5 mm: a quarter of the 2 cm free gap between
+   neighbours, so two grown neighbours still leave 1 cm free);
 4. a point still pending that lies inside any obstacle after all joins it (as the grid's noise
    does, :func:`perception.clusters.cover_noise`); the rest is boxed like the grid's noise
    (:func:`perception.clusters.cube_boxes`, one small box per 1.5 cm cube, coarser while more
-   are occupied, at most ``boxes``);
-   only what no box takes is NOISE, counted (each such point lies in one 1.5 cm cube).
+   are occupied, at most ``boxes``); only what no box takes is NOISE, counted.
 
 So at the end every full-resolution workspace pixel is OUTSIDE, ROBOT, NOISE (counted), or has an
 owner whose obstacle contains it (SUPPORT / SLAB: the slab; OBJECT: its object's parts or a noise
@@ -262,8 +262,9 @@ def top_up(
     ``groups``: per owner 1.. (the clusters first, ``n_clusters`` of them, then the noise boxes)
     its grid pixels and its shapes (base frame); ``limits``: (min_depth, max_depth,
     support_tolerance, support_margin, jump_abs, jump_rel); ``robot_mask`` the self-filter (base
-    points -> bool) or None; ``boxes``: at most this many new boxes; ``margin``: the fit's. Returns the result and the
-    grown shapes (cluster -> its parts, base frame, every part listed; only grown clusters)."""
+    points -> bool) or None; ``boxes``: at most this many new boxes; ``margin``: the fit's.
+    Returns the result and the grown shapes (cluster -> its parts, base frame, every part listed;
+    only grown clusters)."""
     s = f.stride
     min_d, max_d, tol, margin_support, jump_abs, jump_rel = limits
     z = np.ascontiguousarray(depth, dtype=np.float32)
