@@ -10,6 +10,7 @@ import pytest
 
 from motion.superellipsoid import Superellipsoid, levels
 from perception.clusters import Cluster, cube_boxes
+from perception.errors import ConfigError
 from perception.flying import MAX_GROW, gather, grow_to_take, set_apart
 from perception.grow import grow
 from perception.perceive import PerceptionConfig, perceive_frame, verify_coverage
@@ -149,3 +150,9 @@ def test_the_frame_is_perceived_the_same_on_any_number_of_workers() -> None:
     for x, y in zip(a.objects + a.noise, b.objects + b.noise):
         assert np.array_equal(x.shape.center, y.shape.center)
         assert np.array_equal(x.shape.semi_axes, y.shape.semi_axes)
+
+
+@pytest.mark.parametrize("bad", [-0.001, 0.06, float("nan")])
+def test_the_flying_distance_is_range_checked(bad: float) -> None:
+    with pytest.raises(ConfigError, match="flying_apart"):
+        PerceptionConfig(flying_apart=bad)
