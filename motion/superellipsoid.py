@@ -216,8 +216,15 @@ class Superellipsoid:
         return float(np.prod(2.0 * self.semi_axes) * math.gamma(1 + e) ** n / math.gamma(1 + n * e))
 
     def scaled(self, factor: float) -> Superellipsoid:
-        """The same shape with semi-axes multiplied by ``factor`` about its centre."""
-        return Superellipsoid(self.center, self.semi_axes * factor, self.exponent, self.rotation)
+        """The same shape with semi-axes multiplied by ``factor`` (> 0) about its centre. Only the
+        factor and the new axes are checked: the rest of a valid shape stays valid (cheap enough
+        for the perception's growth of its parts)."""
+        f = float(factor)
+        axes = self.semi_axes * f
+        if not (math.isfinite(f) and f > 0.0 and np.all(np.isfinite(axes)) and np.all(axes > 0.0)):
+            raise ShapeError(f"scaled: factor must be finite and > 0 (and keep the axes so), got {factor!r}")
+        axes.setflags(write=False)
+        return Superellipsoid.trusted(self.center, axes, self.exponent, self.rotation)
 
     def with_center(self, center: ArrayLike) -> Superellipsoid:
         return Superellipsoid(np.asarray(center, float), self.semi_axes, self.exponent, self.rotation)

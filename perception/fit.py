@@ -273,7 +273,7 @@ def _fit_leaf(
     whole = _shape_over(allp, ids, fill, yaw, config, near)
     if whole[2] <= vol * grow**3:
         return [(whole[0], len(ids), whole[3], whole[1], whole[2], _probe(ids))]
-    grown = Superellipsoid.trusted(shape.center, shape.semi_axes * grow, shape.exponent, shape.rotation)
+    grown = shape.scaled(grow)
     return [(grown, len(ids), nv, scale * grow, vol * grow**3, _probe(ids))]
 
 

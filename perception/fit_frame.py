@@ -131,15 +131,14 @@ def fit_clusters(
     flat_codes = codes.reshape(-1)
 
     z, valid = np.ascontiguousarray(f.z), np.ascontiguousarray(f.valid)
-    nearby = neighbours(
-        clusters, fit_config.neighbour_range, lambda p: on_surface(p, z, valid, apart_distance)
-    )
+    surface = (lambda p: on_surface(p, z, valid, apart_distance)) if apart_distance > 0 else None
+    nearby = neighbours(clusters, fit_config.neighbour_range, surface)
     aparts = [NONE] * len(clusters)
     kept: dict[int, tuple[NDArray[np.intp], NDArray[np.float32]]] = {}
 
     def searched(k: int) -> ObjectFit:
         c = clusters[k]
-        pixels, points, aparts[k] = set_apart(c, z, valid, apart_distance)  # its flying pixels out
+        pixels, points, aparts[k] = set_apart(c, k + 1, z, valid, apart_distance)  # its flying pixels out
         kept[k] = pixels, points  # the cluster's own after the pool
         # the core (the rest: attached flying pixels and rim) read and the pixels marked OBJECT in
         # one compiled pass (the fit reads the mask, not the codes); on a worker: the clusters'

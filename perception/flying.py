@@ -129,16 +129,16 @@ NONE = Apart(np.zeros(0, dtype=np.intp), np.zeros((0, 3), dtype=np.float32), np.
 
 
 def set_apart(
-    c: Cluster, z: NDArray[np.float32], valid: NDArray[np.bool_], distance: float
+    c: Cluster, owner: int, z: NDArray[np.float32], valid: NDArray[np.bool_], distance: float
 ) -> tuple[NDArray[np.intp], NDArray[np.float32], Apart]:
     """Cluster ``c``'s pixels and points without its flying pixels apart from every surface
-    (module docstring), and those (``owner`` left 0 for :func:`gather`); ``z``, ``valid``: the
-    grid's depth and validity, C-contiguous. The cluster is not changed."""
+    (module docstring), and those, with ``owner`` (the cluster's 1-based index); ``z``, ``valid``:
+    the grid's depth and validity, C-contiguous. The cluster is not changed."""
     if distance <= 0 or len(c.pixels) == 0:
         return c.pixels, c.points, NONE
     pts = np.ascontiguousarray(c.points)
     kp, kq, ap, aq = _split(z, valid, c.pixels, pts, np.float32(distance))
-    return kp, kq, (Apart(ap, aq, np.zeros(len(ap), dtype=np.int64)) if len(ap) else NONE)
+    return kp, kq, (Apart(ap, aq, np.full(len(ap), owner, dtype=np.int64)) if len(ap) else NONE)
 
 
 def on_surface(
@@ -151,10 +151,7 @@ def on_surface(
 
 
 def gather(parts: list[Apart]) -> Apart:
-    """The points set apart of every cluster, ``owner`` the 1-based index in ``parts``."""
-    parts = [
-        Apart(p.pixels, p.points, np.full(len(p.pixels), k, dtype=np.int64)) for k, p in enumerate(parts, 1)
-    ]
+    """The points set apart of every cluster, in one."""
     some = [p for p in parts if len(p.pixels)]
     if not some:
         return NONE
@@ -212,7 +209,7 @@ def settle(
     take, factor, _ = grow_to_take(shapes, owner_of, base, apart.owner, margin, max_grow)
     for q in np.flatnonzero(factor > 1.0).tolist():
         o, sh, g = objects[parts[q]], shapes[q], float(factor[q])
-        o.shape = Superellipsoid.trusted(sh.center, sh.semi_axes * g, sh.exponent, sh.rotation)
+        o.shape = sh.scaled(g)
         if "scale" in o.stats:  # level is homogeneous: every level divided by the factor
             o.stats["scale"] *= g
             o.stats["mean_level"] /= g

@@ -303,9 +303,7 @@ def top_up(
             k = int(owner_of[q])
             parts = grown.setdefault(k, list(groups[k - 1][1]))
             part = shapes[q]
-            parts[q - int(np.searchsorted(owner_of, k))] = Superellipsoid.trusted(
-                part.center, part.semi_axes * factor[q], part.exponent, part.rotation
-            )
+            parts[q - int(np.searchsorted(owner_of, k))] = part.scaled(factor[q])
             n_grown_parts += 1
         flat[cand[pend[take]]] = OBJECT
         got[pend[take]] = wants[take]

@@ -160,8 +160,9 @@ def _grow(
     """Kernel of :func:`grow` (long: the seeds, two searches, a regrouping). Grows ``labels`` in
     place (byte-sized scratch only: the image-sized arrays dominated its time). ``loose_list``,
     ``band_list``: the loose and band pixels (flat, raster order); ``codes_of``: the codes of the
-    labelled, loose, band pixels and the code the band pixels no component takes get. No sweep of the image here: the growth tells the
-    pixels it can take by their codes (a labelled pixel whose label was cleared is loose)."""
+    labelled, loose, band pixels and the code the band pixels no component takes get. No sweep of
+    the image here: the growth tells the pixels it can take by their codes (a labelled pixel whose
+    label was cleared is loose)."""
     cand_code, loose_code, band_code, rest_code = codes_of
     h, w = labels.shape
     k = len(starts) - 2

@@ -103,9 +103,7 @@ class PerceptionConfig:
     support_tolerance: float = 0.012  # points this close to the support plane are on it (exempt)
     noise_extent: float = 0.10  # m, a noise component spans at most this (and < segment.min_pixels)
     noise_attach: float = 0.01  # m, a noise piece this near a component's point joins it (half a 2 cm gap)
-    flying_apart: float = (
-        0.005  # m, an object point with no neighbour this close in depth is fitted apart; 0: never
-    )
+    flying_apart: float = 0.005  # m, an object point no neighbour is this near in depth: fit apart; 0: never
     robot_in_view: bool = False  # the robot can be in view: warn when a frame comes without its joints
     table: TableConfig = field(default_factory=TableConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)

@@ -84,3 +84,18 @@ def test_trusted_constructor_gives_the_same_shape():
     fast = Superellipsoid.trusted(shape.center, shape.semi_axes, shape.exponent, shape.rotation)
     p = np.random.default_rng(6).normal(size=(10, 3))
     assert np.allclose(fast.level(p), shape.level(p)) and fast.to_dict() == shape.to_dict()
+
+
+def test_scaled_multiplies_the_axes_and_refuses_a_bad_factor() -> None:
+    c, s = np.cos(0.3), np.sin(0.3)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    shape = Superellipsoid([0.1, 0.2, 0.3], [0.05, 0.04, 0.03], 4.0, R)
+    big = shape.scaled(1.5)
+    assert np.array_equal(big.semi_axes, shape.semi_axes * 1.5)
+    assert np.array_equal(big.center, shape.center) and np.array_equal(big.rotation, shape.rotation)
+    assert big.exponent == shape.exponent and not big.semi_axes.flags.writeable
+    p = np.array([[0.13, 0.21, 0.31]])
+    assert big.level(p)[0] == pytest.approx(shape.level(p)[0] / 1.5)  # level is homogeneous
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ShapeError, match="scaled"):
+            shape.scaled(bad)

@@ -36,17 +36,17 @@ def test_a_mix_of_two_surfaces_is_set_apart_and_a_surface_is_not() -> None:
     pixels = np.array([5 * 12 + 5, 5 * 12 + 6, 8 * 12 + 6, 3 * 12 + 9], dtype=np.intp)
     points = np.arange(12, dtype=np.float32).reshape(4, 3)  # carried along with their pixels
     c = Cluster(pixels, points, np.zeros(3), True)
-    kept_pixels, kept_points, apart = set_apart(c, z, valid, 0.005)
-    assert apart.pixels.tolist() == [5 * 12 + 6]
+    kept_pixels, kept_points, apart = set_apart(c, 1, z, valid, 0.005)
+    assert apart.pixels.tolist() == [5 * 12 + 6] and apart.owner.tolist() == [1]
     assert np.array_equal(apart.points, points[[1]])
     assert kept_pixels.tolist() == [5 * 12 + 5, 8 * 12 + 6, 3 * 12 + 9]
     assert np.array_equal(kept_points, points[[0, 2, 3]])
     assert c.pixels is pixels  # the cluster itself is not changed
     # off: nothing apart; every pixel apart (a cluster of nothing but mixes): they are its shape
-    assert len(set_apart(c, z, valid, 0.0)[2].pixels) == 0
+    assert len(set_apart(c, 1, z, valid, 0.0)[2].pixels) == 0
     alone = Cluster(pixels[1:2], points[1:2], np.zeros(3), True)
-    assert len(set_apart(alone, z, valid, 0.005)[2].pixels) == 0
-    both = gather([apart, set_apart(c, z, valid, 0.0)[2], apart])
+    assert len(set_apart(alone, 1, z, valid, 0.005)[2].pixels) == 0
+    both = gather([apart, set_apart(c, 2, z, valid, 0.0)[2], set_apart(c, 3, z, valid, 0.005)[2]])
     assert both.owner.tolist() == [1, 3] and both.pixels.tolist() == [66, 66]
 
 
