@@ -129,10 +129,10 @@ def _flat_points(
     fv: NDArray[np.float32],
     R: NDArray[np.float64],
     t: NDArray[np.float64],
+    out: NDArray[np.float32],
 ) -> NDArray[np.float32]:
     w = z.shape[1]
     zf = z.reshape(-1)
-    out = np.empty((len(flat), 3), dtype=np.float32)
     # the matrix in scalars: read once, not per point (a third faster)
     r00, r01, r02, r10, r11, r12 = R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2]
     r20, r21, r22, t0, t1, t2 = R[2, 0], R[2, 1], R[2, 2], t[0], t[1], t[2]
@@ -155,11 +155,17 @@ def flat_points(
     intr: Intrinsics,
     stride: int,
     T: NDArray[np.float64] | None = None,
+    out: NDArray[np.float32] | None = None,
 ) -> NDArray[np.float32]:
     """Points (k, 3) float32 of the grid pixels with flat indices ``flat`` (row-major), in the frame
-    ``T`` maps the camera frame to (4x4; None: camera frame), in one pass without building the grid."""
+    ``T`` maps the camera frame to (4x4; None: camera frame), in one pass without building the grid;
+    written to ``out`` (k, 3) when given (a C-contiguous slice of a larger array: no copy)."""
     fu, fv = rays(intr, stride)
     T = np.eye(4) if T is None else np.asarray(T, dtype=np.float64)
+    if out is None:
+        out = np.empty((len(flat), 3), dtype=np.float32)
+    elif out.shape != (len(flat), 3) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"flat_points: out must be C-contiguous float32 ({len(flat)}, 3), got {out.shape}")
     return _flat_points(
         z,
         np.asarray(flat, dtype=np.intp),
@@ -167,6 +173,7 @@ def flat_points(
         fv,
         np.ascontiguousarray(T[:3, :3]),
         np.ascontiguousarray(T[:3, 3]),
+        out,
     )
 
 

@@ -5,6 +5,7 @@ stage 3). The state the stages of :mod:`perception.perceive` share is :class:`Fr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,9 @@ from perception.fit_kernels import near_centres
 from perception.footprint import split_components
 from perception.frames import Intrinsics
 from perception.geometry import in_convex_hull, invert
-from perception.grow import grow, move_components, nearest_component, stats
+from perception.group_stats import stats
+from perception.grow import grow, move_components, nearest_component
+from perception.pool import run_ordered
 from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
 from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
@@ -37,6 +40,8 @@ class ClusterOptions:
     noise_cell_max: float = 0.12  # m ... up to this) ...
     noise_semi_axis: float = 0.002  # m, ... each at least this wide each way (one flying pixel: 4.5 mm)
     margin: float = 0.05  # the fit's margin: a joined noise point keeps it (level * (1 + margin) <= 1)
+    flying_apart: float = 0.0  # m: a pixel with no valid neighbour this close in depth bridges nothing
+    workers: int = 1  # threads for the points and splits of the components (perception.pool)
 
 
 @dataclass
@@ -91,7 +96,17 @@ def components(
     # the band pixels no object took become SUPPORT (exempt)
     small = small_labels(f, first, opts)
     segs, left, left_at = grow(
-        first, small, codes, GRAZING, BAND, SUPPORT, f.z, listed=listed, label_code=CANDIDATE
+        first,
+        small,
+        codes,
+        GRAZING,
+        BAND,
+        SUPPORT,
+        f.z,
+        listed=listed,
+        label_code=CANDIDATE,
+        valid=f.valid,
+        lonely=opts.flying_apart,
     )
     rest = segment(left, f.z, scfg, left_at)
     segs, rest = attach_noise(f, codes, segs, rest, opts)
@@ -151,45 +166,76 @@ def groups(
     opts: ClusterOptions,
 ) -> tuple[list[Cluster], int, float]:
     """The components of ``segs`` as clusters (see :func:`components`); those of fewer than
-    ``min_pixels`` spanning at most ``noise_extent`` are noise, marked NOISE and counted."""
-    scfg = opts.segment
+    ``min_pixels`` spanning at most ``noise_extent`` are noise, marked NOISE and counted. The
+    points, boxes and footprint splits are computed in two halves of the components on the pool
+    (each touches only its own components' ranges: the same arrays whatever the workers)."""
     if len(segs.counts) <= 1:
         return [], 0, 0.0
-    T_fit_camera = invert(f.T_camera_fit)
-    pts_all = flat_points(f.z, segs.order, f.intr, f.stride, T_fit_camera)  # grouped by component
-    min_pixels = max(3, int(scfg.min_pixels / f.area))
+    k = len(segs.counts) - 1
+    pts_all = np.empty((len(segs.order), 3), dtype=np.float32)  # grouped by component
+    order = segs.order.copy()  # sorted by footprint group within each component that splits
+    known = (segs.starts[1:-1], segs.starts[2:], np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3)))
+    noise = np.zeros(k, dtype=bool)
+    span = np.zeros(k)
+    half = int(np.searchsorted(segs.starts[1:-1], segs.starts[1] + len(segs.order) // 2))
+    halves = [(0, min(max(half, 1), k)), (min(max(half, 1), k), k)]
+    sizes = [int(segs.starts[b + 1] - segs.starts[a + 1]) for a, b in halves]
+    work = partial(_group_half, f, codes, segs, opts, pts_all, order, known, noise, span)
+    cut_parts = run_ordered(work, halves, sizes, opts.workers, lambda: None)
+    cuts = np.concatenate(cut_parts)
     counts = segs.counts[1:]
-    few = np.flatnonzero((counts > 0) & (counts < min_pixels))  # only these can be noise
-    # every component's box and centroid in one pass: the noise test's spans, the footprint
-    # split's boxes, and the clusters that are whole components (most) need no other
-    known = (segs.starts[1:-1], segs.starts[2:], *stats(pts_all, segs.starts[1:-1], segs.starts[2:]))
-    lo, hi = known[2][few], known[3][few]
-    span = np.zeros(len(counts))
-    span[few] = np.linalg.norm(hi - lo, axis=1)
-    noise = np.zeros(len(counts), dtype=bool)
-    noise[few] = span[few] <= opts.noise_extent
-    flat_codes = codes.reshape(-1)
-    flat_codes[segs.order[np.repeat(noise, counts)]] = NOISE  # every noise pixel in one go
+    codes.reshape(-1)[segs.order[np.repeat(noise, counts)]] = NOISE  # every noise pixel in one go
     n_noise = int(counts[noise].sum())
     noise_span = float(span[noise].max()) if noise.any() else 0.0
-    order = segs.order.copy()  # sorted by footprint group within each component that splits
     kept = ~noise & (counts > 0)
-    big = np.flatnonzero(~noise & (counts >= opts.small_points)) + 1
-    cuts = split_components(
+    ends = segs.starts[2:][kept]
+    starts = np.union1d(segs.starts[1:-1][kept], cuts) if len(cuts) else segs.starts[1:-1][kept]
+    return parts(f, order, pts_all, starts, ends, opts, known), n_noise, noise_span
+
+
+def _group_half(
+    f: FrameState,
+    codes: NDArray[np.uint8],
+    segs: Segments,
+    opts: ClusterOptions,
+    pts_all: NDArray[np.float32],
+    order: NDArray[np.intp],
+    known: tuple[NDArray[Any], ...],
+    noise: NDArray[np.bool_],
+    span: NDArray[np.float64],
+    labels: tuple[int, int],
+) -> NDArray[np.intp]:
+    """:func:`groups` for the components ``labels[0] + 1 .. labels[1]``: their points (fit frame)
+    into ``pts_all``, their boxes and centroids into ``known``, the noise test into ``noise`` and
+    ``span``, their footprint splits (``pts_all`` and ``order`` sorted in place); returns the cuts."""
+    g0, g1 = labels
+    if g1 <= g0:
+        return np.zeros(0, dtype=np.intp)
+    a, b = int(segs.starts[g0 + 1]), int(segs.starts[g1 + 1])
+    T_fit_camera = invert(f.T_camera_fit)
+    flat_points(f.z, segs.order[a:b], f.intr, f.stride, T_fit_camera, out=pts_all[a:b])
+    # every component's box and centroid in one pass: the noise test's spans, the footprint
+    # split's boxes, and the clusters that are whole components (most) need no other
+    lo, hi, mid = stats(pts_all, segs.starts[g0 + 1 : g1 + 1], segs.starts[g0 + 2 : g1 + 2])
+    known[2][g0:g1], known[3][g0:g1], known[4][g0:g1] = lo, hi, mid
+    counts = segs.counts[g0 + 1 : g1 + 1]
+    min_pixels = max(3, int(opts.segment.min_pixels / f.area))
+    few = np.flatnonzero((counts > 0) & (counts < min_pixels))  # only these can be noise
+    span[g0 + few] = np.linalg.norm(hi[few] - lo[few], axis=1)
+    noise[g0 + few] = span[g0 + few] <= opts.noise_extent
+    big = np.flatnonzero(~noise[g0:g1] & (counts >= opts.small_points))
+    return split_components(
         pts_all,
         order,
         codes,
         CANDIDATE,
-        segs.starts[big],
-        segs.starts[big + 1],
-        scfg.footprint_cell,
+        segs.starts[g0 + 1 + big],
+        segs.starts[g0 + 2 + big],
+        opts.segment.footprint_cell,
         min_pixels,
-        known[2][big - 1],
-        known[3][big - 1],
+        lo[big],
+        hi[big],
     )
-    ends = segs.starts[2:][kept]
-    starts = np.union1d(segs.starts[1:-1][kept], cuts) if len(cuts) else segs.starts[1:-1][kept]
-    return parts(f, order, pts_all, starts, ends, opts, known), n_noise, noise_span
 
 
 def parts(
@@ -207,7 +253,7 @@ def parts(
     than ``small_points`` points is boxed (its box contains its points: no search is worth its
     cost there), down to the support when it stands on it lower than ``rest_height``.
     ``known``: the groups' starts, stops, lowest and highest points and centroids
-    (:func:`perception.grow.stats`) computed before any group was reordered: reused for the
+    (:func:`perception.group_stats.stats`) computed before any group was reordered: reused for the
     clusters that are one of those groups whole."""
     if len(starts) == 0:
         return []

@@ -3,12 +3,12 @@
 Points are in the table frame (metres; z up along the table normal, the table at z = 0). Each part
 is a superellipsoid rotated about z only (objects stand on the table), with
 
-* orientation: of two yaws, the one giving the smaller shape: the cut search's (the minimum-area
-  rectangle around the part's search points) and the minimum-area rectangle around the part's own
-  footprint, its hidden side filled (a can's is then a disc, not the half disc the camera saw);
-  or, if at most ``FitConfig.neighbour_tie`` larger, the shape facing the nearest point of the
-  neighbours (``near``) from its centre: every square around a disc has the same area, and one
-  turned 45 degrees reaches 41 % of the radius further into the gap; a box's yaw wins by far more;
+* orientation: the smaller shape of the cut search's yaw (minimum-area rectangle of the search
+  points) and the footprint's (of the part's own footprint, hidden side filled: a can's a disc);
+  with neighbours' points ``near``, of those and the shape facing the nearest of them, the one
+  leaving the widest gap to them (up to 2 cm) within ``FitConfig.neighbour_tie`` of the smallest
+  volume: every square around a disc has the same area, one turned 45 degrees reaches 41 % of
+  the radius further into a gap, and facing one neighbour can turn a corner to another;
 * centre and semi-axes: the box around the part's hull vertices in that orientation;
 * exponent m: the candidate (``FitConfig.exponents``) whose scaled shape has the smallest volume
   (one m for all three axes: a box and a standing can want a large m, their flat top and bottom
@@ -67,10 +67,11 @@ from motion.superellipsoid import Superellipsoid
 from perception.cut_tree import split_and_route
 from perception.cuts import best_cut
 from perception.errors import ConfigError, PerceptionError
-from perception.fit_kernels import choose_yaw, fit_leaves, prepare, reflections, search_frame
+from perception.fit_kernels import fit_leaves, prepare, reflections, search_frame
 from perception.geometry import polygon_min_area_yaw, rot_z
 from perception.hidden import Visibility, all_finite, unit_view
 from perception.hulls import hull_vertices, hulls_and_footprint
+from perception.orientation import choose_yaw
 from perception.scaling import levels, mean_level, part_levels, volume_factors
 
 __all__ = [
@@ -117,7 +118,7 @@ class FitConfig:
     min_part_fraction: float = 0.05  # a part keeps at least this fraction of the search points
     small_points: int = 400  # fewer observed points: one box-shaped superellipsoid (fit_box), no search
     tails: bool = False  # flying pixels sticking out of a part get thin parts of their own (within max_parts)
-    neighbour_tie: float = 0.05  # relative: a part facing its nearest neighbour may be this much larger
+    neighbour_tie: float = 0.3  # relative: a part leaving a wider gap to neighbours may be this larger
     neighbour_range: float = 0.10  # m: the points of objects this close (footprint boxes) may be faced
     seed: int = 0
 

@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 from perception.geometry import polygon_min_area_yaw
 from perception.hidden import arrange_finite, back_copy, columns, draw, reflect
 from perception.hulls import SLABS, footprint_yaw, slab_hulls
-from perception.scaling import best_shape_kernel, levels_kernel, mean_level_kernel, yawed
+from perception.orientation import choose_yaw
+from perception.scaling import levels_kernel, mean_level_kernel, yawed
 
 FOOTPRINT_CELL = 0.002  # m: as perception.tree.FOOTPRINT_CELL (the root's orientation)
 LEAF_COLUMNS = (
@@ -182,48 +183,6 @@ def _farther(verts: NDArray[np.float64]) -> NDArray[np.float64]:
         m += 1
         i += 1
     return out[:m]
-
-
-@numba.njit(cache=True, nogil=True)
-def _same_yaw(a: float, b: float, same_yaw: float) -> bool:
-    turn = abs(a - b) % (0.5 * math.pi)  # the same rectangle turned by 90 deg: the same box
-    return min(turn, 0.5 * math.pi - turn) < same_yaw
-
-
-@numba.njit(cache=True, nogil=True)
-def choose_yaw(
-    vertices: NDArray[np.float64],
-    yaw: float,
-    other: float,
-    near: NDArray[np.float64],
-    tie: float,
-    same_yaw: float,
-    min_semi_axis: float,
-    exps: NDArray[np.float64],
-    factors: NDArray[np.float64],
-) -> tuple[float, NDArray[np.float64], NDArray[np.float64], int, float]:
-    """A part's orientation (perception.fit's docstring): of the cut search's ``yaw`` and the
-    footprint's ``other`` the smaller shape; then, if the nearest of the neighbours' points
-    ``near`` (k, 2) lies in another direction from its centre, the shape facing it when at most
-    ``1 + tie`` times larger. Returns (yaw, box centre and semi-axes in its frame, exponent index,
-    largest level): :func:`perception.scaling.best_shape_kernel`'s, at the yaw chosen."""
-    yaws = np.array([yaw]) if _same_yaw(other, yaw, same_yaw) else np.array([yaw, other])
-    k, mid, half, e, worst, vol = best_shape_kernel(vertices, yaws, min_semi_axis, exps, factors)
-    best = (yaws[k], mid, half, e, worst)
-    if near.shape[0] == 0:
-        return best
-    c, s = math.cos(yaws[k]), math.sin(yaws[k])
-    cx, cy = c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]
-    j = np.argmin((near[:, 0] - cx) ** 2 + (near[:, 1] - cy) ** 2)
-    toward = math.atan2(near[j, 1] - cy, near[j, 0] - cx)
-    if _same_yaw(toward, yaws[k], same_yaw):
-        return best
-    _, mid2, half2, e2, worst2, vol2 = best_shape_kernel(
-        vertices, np.array([toward]), min_semi_axis, exps, factors
-    )
-    if vol2 <= vol * (1.0 + tie):
-        return (toward, mid2, half2, e2, worst2)
-    return best
 
 
 @numba.njit(cache=True, nogil=True)

@@ -13,10 +13,11 @@ segmentation may have coded it GRAZING, or grown it in as a small piece) is *apa
 part in the fit, and is covered after it, the cheapest way first (:func:`settle`):
 
 1. the part of its own object with the lowest level at the point grows about its centre by
-   ``level * (1 + margin) * (1 + 1e-9)``, if that adds at most ``max_grow`` to its largest
-   semi-axis (``level`` is homogeneous of degree one in ``p - c``: the point ends at level
-   ``<= 1 / (1 + margin)``, and a factor >= 1 only grows the shape, so every point it held stays
-   inside; the cap is a quarter of the 2 cm free gap between neighbours);
+   ``level * (1 + margin) * (1 + 1e-9)``, if that adds at most ``max_grow`` (1.5 mm, about the
+   depth noise) to its largest semi-axis (``level`` is homogeneous of degree one in ``p - c``:
+   the point ends at level ``<= 1 / (1 + margin)``, and a factor >= 1 only grows the shape, so
+   every point it held stays inside; a point further off gets a small box below rather than its
+   part pushed out on every side, into the gaps to its neighbours);
 2. else it is treated as the grid's noise (:func:`perception.clusters.cover_noise`): an obstacle
    that holds it takes it;
 3. else one small box per 1.5 cm cube takes it, within the frame's box budget (the cube doubling,
@@ -26,8 +27,9 @@ part in the fit, and is covered after it, the cheapest way first (:func:`settle`
 Every point set apart and not counted as noise thus ends inside an obstacle, as the contract asks
 (docs/perception.md); :func:`perception.result.verify_coverage` re-tests it. (Growing the parts
 without the cap for what the box budget leaves, as the fit would have, closed every gap of a
-top-down view.) The full-resolution pass (:mod:`perception.full_res`) settles its pending points
-with the same :func:`grow_to_take`.
+top-down view; a 5 mm cap instead of 1.5 mm left five times the obstacle volume in the gaps.)
+The full-resolution pass (:mod:`perception.full_res`) settles its pending points, surface points
+between grid pixels, with the same :func:`grow_to_take` and a 5 mm cap (``MAX_GROW``).
 """
 
 from __future__ import annotations
@@ -44,7 +46,10 @@ from perception.clusters import Cluster, FrameState
 from perception.result import PerceivedObstacle
 from perception.workspace import NOISE, OBJECT
 
-MAX_GROW = 0.005  # m: a part grows by at most this on its largest semi-axis (a quarter of a 2 cm gap)
+# m: a part grows by at most this on its largest semi-axis to take a point between grid pixels
+# (perception.full_res: a surface point; a quarter of a 2 cm gap) ...
+MAX_GROW = 0.005
+APART_GROW = 0.0015  # m: ... and this to take a flying pixel set apart (about the depth noise at 0.8 m)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -188,7 +193,7 @@ def settle(
     objects: list[PerceivedObstacle],
     apart: Apart,
     margin: float,
-    max_grow: float = MAX_GROW,
+    max_grow: float = APART_GROW,
 ) -> int:
     """Step 1 of the module docstring for the points ``apart`` after the fit: the grown parts
     replace theirs in ``objects`` (base frame, in place), the points taken join their cluster

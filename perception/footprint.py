@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from perception.grow import stats
+from perception.group_stats import stats
 
 CELL_POINTS = 3  # points that make a table cell part of a footprint (split_footprint)
 
@@ -193,7 +193,7 @@ def split_components(
     ``starts``, ``ends``; its flat pixel indices ``order[a:b]``, the core points those whose
     ``codes`` are ``core_code``), in one compiled call: a component that splits is sorted in
     place (``pts`` and ``order``, stably by group). ``lo``, ``hi``: the components' lowest and
-    highest coordinates (k, >= 2) when known (:func:`perception.grow.stats`: one pass less), else
+    highest coordinates (k, >= 2) when known (:func:`perception.group_stats.stats`: one pass less), else
     computed. Returns where its groups after the first start (increasing)."""
     if lo is None or hi is None:
         lo, hi, _ = stats(pts, np.asarray(starts, dtype=np.intp), np.asarray(ends, dtype=np.intp))

@@ -1,4 +1,4 @@
-"""Components grown over the pixels left out of the labelling, and the boxes of point groups.
+"""Components grown over the pixels left out of the labelling.
 
 The labelling (:mod:`perception.segment`) leaves out the pixels seen edge-on ("flying pixels",
 a can's side seen from above) so that they cannot glue two objects, and the support band (points
@@ -7,7 +7,11 @@ component they touch, breadth-first: each step goes to an 8-neighbour within a d
 flying pixel joins the object it borders and a support-band pixel the object whose bottom rim it
 is (at most 3 pixels out, not the table's noise). The small components (noise candidates) are
 grown over too: a piece that touches a larger component is part of it, and only what is left,
-isolated, can be noise. Numba kernels, linear in the pixels grown over: the loose and band pixels
+isolated, can be noise. A pixel with no valid neighbour within ``lonely`` (5 mm) in depth, a mix
+of two surfaces (:mod:`perception.flying`), may be joined but joins nothing further: its depth
+jump to either side is within the growth's, and through it a piece of a can seen past a box's
+edge, 8 cm behind, joined the box, whose obstacle then spanned the free gap between the two.
+Numba kernels, linear in the pixels grown over: the loose and band pixels
 come listed (perception.classify.classify_segments) and the search tells them by their codes, so
 the image is not swept (the sweep and its image-sized scratch were most of the stage's cost).
 """
@@ -22,42 +26,50 @@ from perception.errors import ConfigError
 from perception.segment import Segments
 
 
-@numba.njit(cache=True, nogil=True)
-def _stats(
-    points: NDArray[np.float32], starts: NDArray[np.intp], stops: NDArray[np.intp]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Lowest and highest coordinates and centroid (k, 3 each) of the groups ``points[a:b]``."""
-    k = len(starts)
-    lo = np.zeros((k, 3))
-    hi = np.zeros((k, 3))
-    mid = np.zeros((k, 3))
-    for g in range(k):
-        a, b = starts[g], stops[g]
-        if b <= a:
-            continue
-        # scalar accumulators: the per-axis arrays in the loop cost twice as much
-        lx = ly = lz = np.inf
-        hx = hy = hz = -np.inf
-        sx = sy = sz = 0.0
-        for i in range(a, b):
-            x, y, z = np.float64(points[i, 0]), np.float64(points[i, 1]), np.float64(points[i, 2])
-            lx, ly, lz = min(lx, x), min(ly, y), min(lz, z)
-            hx, hy, hz = max(hx, x), max(hy, y), max(hz, z)
-            sx, sy, sz = sx + x, sy + y, sz + z
-        lo[g, 0], lo[g, 1], lo[g, 2] = lx, ly, lz
-        hi[g, 0], hi[g, 1], hi[g, 2] = hx, hy, hz
-        mid[g, 0], mid[g, 1], mid[g, 2] = sx / (b - a), sy / (b - a), sz / (b - a)
-    return lo, hi, mid
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lonely(
+    depth: NDArray[np.float32], valid: NDArray[np.bool_], i: int, j: int, w: int, h: int, distance: float
+) -> bool:
+    """Whether pixel (i, j) (flat arrays, width ``w``) has no valid 8-neighbour within ``distance``."""
+    d = depth[i * w + j]
+    for a in range(max(i - 1, 0), min(i + 2, h)):
+        for b in range(max(j - 1, 0), min(j + 2, w)):
+            q = a * w + b
+            if (a != i or b != j) and valid[q] and abs(depth[q] - d) <= distance:
+                return False
+    return True
 
 
-def stats(
-    points: NDArray[np.float32], starts: NDArray[np.intp], stops: NDArray[np.intp]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Boxes (lowest, highest) and centroids (accumulated in float64), (k, 3) each, of the point
-    groups ``points[starts[g]:stops[g]]``, in one pass; zeros for an empty group."""
-    return _stats(
-        np.ascontiguousarray(points), np.asarray(starts, dtype=np.intp), np.asarray(stops, dtype=np.intp)
-    )
+@numba.njit(cache=True, nogil=True, inline="always")
+def _nearest_label(
+    out: NDArray[np.int32],
+    codes: NDArray[np.uint8],
+    depth: NDArray[np.float32],
+    dist: NDArray[np.uint8],
+    i: int,
+    j: int,
+    w: int,
+    h: int,
+    labelled: int,
+    jump_abs: float,
+    jump_rel: float,
+    valid: NDArray[np.bool_],
+    lonely: float,
+) -> tuple[int, int]:
+    """The label and flat index (0, -1: none) of pixel (i, j)'s 8-neighbour of code ``labelled``,
+    labelled, not grown, nearest in depth within the jump; with ``lonely`` > 0, not a flying pixel."""
+    dp = depth[i * w + j]
+    found, best, at = 0, np.inf, -1
+    for a in range(max(i - 1, 0), min(i + 2, h)):
+        for b in range(max(j - 1, 0), min(j + 2, w)):
+            q = a * w + b
+            if codes[q] != labelled:  # the byte first: most seeds' neighbours are bare table
+                continue
+            jump = abs(dp - depth[q])
+            if out[q] > 0 and dist[q] == 0 and jump < jump_abs + jump_rel * depth[q] and jump < best:
+                if lonely <= 0 or not _lonely(depth, valid, a, b, w, h, lonely):
+                    found, best, at = out[q], jump, q
+    return found, at
 
 
 @numba.njit(cache=True, nogil=True)
@@ -75,12 +87,16 @@ def _bfs(
     seeds: NDArray[np.int64],
     dist: NDArray[np.uint8],
     labelled: int,
+    valid: NDArray[np.bool_],
+    lonely: float,
 ) -> int:
     """Grow the labels ``out`` (flat) breadth-first over the unlabelled pixels whose ``codes``
     (flat) are one of ``want`` (``seeds``: those of them that can start it, next to a labelled
     pixel of code ``labelled``), each step to an 8-neighbour within the depth jump, at most
     ``steps`` steps (``dist``: zeros, scratch, saturating at 255: ``steps`` is below 255 or
-    unlimited); new pixels are appended to ``queue`` from ``tail``; returns the new tail."""
+    unlimited); new pixels are appended to ``queue`` from ``tail``; returns the new tail. A pixel
+    with no ``valid`` 8-neighbour within ``lonely`` in depth (a flying pixel, a mix of two
+    surfaces: perception.flying) is joined but not grown from (0: every pixel is)."""
     n = len(out)
     h = n // w
     start = tail
@@ -90,22 +106,17 @@ def _bfs(
             continue
         i = p // w
         j = p - i * w
-        dp = depth[p]
         # the labelled 8-neighbour nearest in depth, within the jump: a can's side seen edge-on
-        # borders both the can and the top of a box in front of it (8 cm nearer), and is the can's
-        found = 0
-        best = np.inf
-        for a in range(max(i - 1, 0), min(i + 2, h)):
-            row = a * w
-            for b in range(max(j - 1, 0), min(j + 2, w)):
-                q = row + b
-                if codes[q] != labelled:  # the byte first: most seeds' neighbours are bare table
-                    continue
-                lq = out[q]
-                jump = abs(dp - depth[q])
-                if lq > 0 and dist[q] == 0 and jump < jump_abs + jump_rel * depth[q] and jump < best:
-                    found = lq
-                    best = jump
+        # borders both the can and the top of a box in front of it (8 cm nearer), and is the can's;
+        # a flying pixel labelled with its object joins nothing to it (the nearest other, if any;
+        # tested on the one found first: most are on a surface)
+        found, at = _nearest_label(
+            out, codes, depth, dist, i, j, w, h, labelled, jump_abs, jump_rel, valid, 0.0
+        )
+        if found and lonely > 0 and _lonely(depth, valid, at // w, at % w, w, h, lonely):
+            found, _ = _nearest_label(
+                out, codes, depth, dist, i, j, w, h, labelled, jump_abs, jump_rel, valid, lonely
+            )
         if found:
             out[p] = found
             dist[p] = 1
@@ -122,16 +133,25 @@ def _bfs(
         dp = depth[p]
         thr = jump_abs + jump_rel * dp  # hoisted: the threshold is the grown pixel's
         lp, nd = out[p], min(dist[p] + 1, 255)
+        tested = lonely <= 0  # whether p may grow: tested at its first pixel to take (most take none)
+        blocked = False
         for a in range(max(i - 1, 0), min(i + 2, h)):
             row = a * w
             for b in range(max(j - 1, 0), min(j + 2, w)):
                 q = row + b
                 cq = codes[q]
                 if (cq == want[0] or cq == want[1]) and out[q] == 0 and abs(depth[q] - dp) < thr:
+                    if not tested:
+                        tested = True
+                        blocked = _lonely(depth, valid, i, j, w, h, lonely)
+                    if blocked:
+                        break  # it would bridge a free gap: the far side's pixels are another's
                     out[q] = lp
                     dist[q] = nd
                     queue[tail] = q
                     tail += 1
+            if blocked:
+                break
     return tail
 
 
@@ -149,6 +169,8 @@ def _grow(
     band_steps: int,
     jump_abs: float,
     jump_rel: float,
+    valid: NDArray[np.bool_],
+    lonely: float,
 ) -> tuple[
     NDArray[np.int32],
     NDArray[np.int64],
@@ -200,11 +222,14 @@ def _grow(
     queue = np.empty(n_loose + n_band + 1, dtype=np.int64)
     dist = np.zeros(n, dtype=np.uint8)
     loose = (loose_code, cand_code)  # a labelled pixel unlabelled above: a small component's
-    tail = _bfs(
-        out, c, loose, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, loose_at[:n_loose], dist, cand_code
-    )
+    v = valid.reshape(-1)
+    seeds = loose_at[:n_loose]
+    tail = _bfs(out, c, loose, d, w, 1 << 30, jump_abs, jump_rel, queue, 0, seeds, dist, cand_code, v, lonely)
     band = (band_code, band_code)
-    tail = _bfs(out, c, band, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at, dist, cand_code)
+    # (the band's growth is 3 steps at most: a flying pixel there bridges nothing the loose could)
+    tail = _bfs(
+        out, c, band, d, w, band_steps, jump_abs, jump_rel, queue, tail, band_at, dist, cand_code, v, 0.0
+    )
     counts = np.zeros(k + 1, dtype=np.int64)
     for g in range(1, k + 1):
         if not small[g - 1]:
@@ -254,6 +279,8 @@ def grow(
     jump_rel: float = 0.05,
     listed: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None,
     label_code: int = 4,
+    valid: NDArray[np.bool_] | None = None,
+    lonely: float = 0.0,
 ) -> tuple[Segments, NDArray[np.bool_], NDArray[np.int64]]:
     """The components that are not ``small`` (k,) grown breadth-first over the pixels connected
     to them (each step to an 8-neighbour within ``jump_abs + jump_rel * depth`` metres): the small
@@ -263,7 +290,9 @@ def grow(
     ``band_steps`` away; the band pixels no component took are set to ``rest_code`` in ``codes``.
     ``listed``: the flat indices (raster order) of the loose and the band pixels when known
     (:func:`perception.classify.classify_segments`), else found in ``codes``; ``label_code``:
-    the code of the labelled pixels. Returns the grown
+    the code of the labelled pixels; ``valid``, ``lonely``: a pixel with no valid 8-neighbour
+    within ``lonely`` metres in depth (a flying pixel) is joined but not grown from (0: off;
+    ``valid`` defaults to ``depth > 0``). Returns the grown
     components (small ones empty) and the loose pixels left over (isolated): their mask and their
     flat indices in raster order. Linear in the pixels grown over: no sweep of the image.
     ``segs.labels`` is grown in place (it becomes the returned labels)."""
@@ -285,6 +314,8 @@ def grow(
         int(band_steps),
         float(jump_abs),
         float(jump_rel),
+        np.ascontiguousarray(depth > 0 if valid is None else valid, dtype=np.bool_),
+        float(lonely),
     )
     return Segments(out, counts, order, starts), left, left_at
 

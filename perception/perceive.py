@@ -45,6 +45,7 @@ from perception.flying import settle
 from perception.frames import RGBDFrame
 from perception.full_res import full_resolution
 from perception.geometry import invert
+from perception.pool import default_workers
 from perception.result import (
     PerceivedObstacle,
     PerceptionResult,
@@ -262,7 +263,13 @@ def perceive_frame(
     codes = _classes(f, config, robot_mask)
     sizes = (config.noise_extent, config.noise_attach)
     opts = ClusterOptions(
-        config.segment, config.fit.small_points, config.fit.rest_height, *sizes, margin=config.fit.margin
+        config.segment,
+        config.fit.small_points,
+        config.fit.rest_height,
+        *sizes,
+        margin=config.fit.margin,
+        flying_apart=config.flying_apart,
+        workers=default_workers(config.workers),
     )
     clusters, n_noise, noise_span = components(f, codes, opts)
     t_segment = time.perf_counter()

@@ -357,9 +357,10 @@ def test_the_compiled_leaf_shape_is_the_hull_and_best_shape_one(size, near) -> N
     the slab hulls of its points and fill, the orientation (choose_yaw: the better of the search's
     and the footprint's yaws, or facing the neighbour within the tie), the smallest containing
     exponent, the scale with the margin; and it contains every point of the part with the margin."""
-    from perception.fit_kernels import choose_yaw, fit_leaves
+    from perception.fit_kernels import fit_leaves
     from perception.geometry import polygon_min_area_yaw
     from perception.hulls import hulls_and_footprint
+    from perception.orientation import choose_yaw
     from perception.scaling import volume_factors
 
     rng = np.random.default_rng(5)
@@ -472,3 +473,63 @@ def test_the_packed_sort_orders_sort_every_axis() -> None:
         for d in range(3):
             assert sorted(orders[d].tolist()) == list(range(len(pts)))
             np.testing.assert_array_equal(pts[orders[d], d], np.sort(pts[:, d]))
+
+
+def _ring_can(radius: float, height: float) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    ring = np.column_stack([radius * np.cos(a), radius * np.sin(a)])
+    return np.concatenate(
+        [np.column_stack([ring, np.zeros(64)]), np.column_stack([ring, np.full(64, height)])]
+    )
+
+
+def _wall(angle: float, distance: float) -> np.ndarray:
+    d = np.array([np.cos(angle), np.sin(angle)])
+    return distance * d + np.linspace(-0.05, 0.05, 101)[:, None] * np.array([-d[1], d[0]])
+
+
+def test_the_clearance_is_the_gap_along_the_ray_to_the_footprint() -> None:
+    """perception.orientation.clearance against a bisection along each point's ray for the
+    footprint superellipse's boundary (its implicit value only), capped at CLEARANCE_CAP."""
+    from perception.orientation import CLEARANCE_CAP, clearance
+
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        yaw, m = rng.uniform(-np.pi, np.pi), rng.choice([1.0, 1.5, 2.0, 3.0, 4.0, 8.0])
+        mid, axes = rng.uniform(-0.05, 0.05, 3), rng.uniform(0.01, 0.08, 3)
+        pts = rng.uniform(-0.15, 0.15, (20, 2))
+        c, s = np.cos(yaw), np.sin(yaw)
+        centre = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1]])
+        gaps = []
+        for p in pts:
+            d = p - centre
+            r = float(np.hypot(*d))
+            u = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]]) / r  # the ray in the shape's frame
+            lo, hi = 0.0, 1.0
+            for _ in range(80):  # the boundary's distance along the ray: value 1
+                t = 0.5 * (lo + hi)
+                inside = np.sum(np.abs(t * u / axes[:2]) ** (2 * m)) <= 1.0
+                lo, hi = (t, hi) if inside else (lo, t)
+            gaps.append(r - lo)
+        want = min(min(gaps), CLEARANCE_CAP)
+        assert clearance(pts, yaw, mid, axes[:2], m) == pytest.approx(want, abs=1e-9)
+
+
+def test_a_can_between_two_neighbours_keeps_the_yaw_with_the_wider_gap() -> None:
+    """A can with a neighbour's side 2 cm beyond it straight ahead (the nearest point) and another
+    2.1 cm beyond at 50 degrees: facing the nearest turns a corner of its box-like shape towards
+    the other (6.7 mm left); the search's yaw of 25 degrees leaves 8.8 mm to both, and is kept."""
+    from perception.orientation import choose_yaw, clearance
+    from perception.scaling import best_shape_kernel, volume_factors
+
+    exps = np.array([1.0, 1.5, 2.0, 3.0, 4.0, 8.0])
+    factors = volume_factors(tuple(exps.tolist()))
+    verts = _ring_can(0.035, 0.14)
+    near = np.concatenate([_wall(0.0, 0.055), _wall(np.radians(50), 0.056)])
+    yaw = np.radians(25)
+    chosen, mid, half, e, worst = choose_yaw(verts, yaw, yaw, near, 0.3, 0.02, 0.005, exps, factors)
+    assert chosen == yaw
+    _, mid0, half0, e0, worst0, _ = best_shape_kernel(verts, np.array([0.0]), 0.005, exps, factors)
+    kept = clearance(near, chosen, mid, half[:2] * worst, exps[e])
+    facing = clearance(near, 0.0, mid0, half0[:2] * worst0, exps[e0])
+    assert kept > facing + 0.0015

@@ -1,5 +1,6 @@
 """Flying pixels (perception.flying): set apart from the fit, covered after it, and the gaps between
-neighbours they no longer close; a loose pixel joins the neighbour nearest in depth (perception.grow)."""
+neighbours they no longer close; a loose pixel joins the neighbour nearest in depth, and nothing
+joins an object through a flying pixel (perception.grow)."""
 
 from __future__ import annotations
 
@@ -66,6 +67,51 @@ def test_a_loose_pixel_joins_the_neighbour_nearest_in_depth() -> None:
     assert grown.labels[5, 6] == can
 
 
+def test_a_flying_pixel_labelled_with_an_object_joins_nothing_to_it() -> None:
+    """A mixed pixel 2 cm off a box's face is labelled with the box (within the labelling's jump);
+    a piece of the can 7 cm behind it (a small component: loose) is within the growth's jump of
+    it, not of the box. The flying pixel has no neighbour within 5 mm in depth: the piece is not
+    joined through it (it is left, for the noise step to give to the nearest object, the can);
+    without the rule it joins the box, whose obstacle then spans the gap."""
+    z = np.zeros((12, 12), dtype=np.float32)
+    z[:, :6] = 0.70
+    z[5, 6] = 0.72  # the flying pixel, labelled with the box
+    z[5, 7] = 0.79  # the piece of the can
+    codes = np.zeros(z.shape, dtype=np.uint8)
+    codes[z > 0] = CANDIDATE
+    segs = segment(codes == CANDIDATE, z, SegmentConfig(min_pixels=1))
+    box, piece = segs.labels[5, 5], segs.labels[5, 7]
+    assert segs.labels[5, 6] == box and piece not in (0, box)
+    small = np.arange(1, len(segs.counts)) == piece  # the piece is a noise candidate: loose
+    args = (segs, small, codes, GRAZING, BAND, SUPPORT, z)
+    kept, left, _ = grow(*args, label_code=CANDIDATE, lonely=0.005)
+    assert kept.labels[5, 7] == 0 and left[5, 7]
+    segs = segment(codes == CANDIDATE, z, SegmentConfig(min_pixels=1))
+    joined, _, _ = grow(segs, small, codes, GRAZING, BAND, SUPPORT, z, label_code=CANDIDATE)
+    assert joined.labels[5, 7] == box
+
+
+def test_the_growth_goes_through_a_flying_pixel_to_nothing_beyond() -> None:
+    """Loose pixels in a row from a face: one on the face's edge (2 mm) carries the growth on; a
+    mixed one (no neighbour within 5 mm) is joined, and the loose pixel beyond it is not."""
+    z = np.zeros((12, 12), dtype=np.float32)
+    z[:, :6] = 0.70
+    z[5, 6], z[5, 7], z[5, 8] = 0.702, 0.73, 0.76  # edge, mixed, beyond (each 3 cm from the next)
+    z[2, 6], z[2, 7] = 0.702, 0.704  # a surface's edge: both carry on
+    codes = np.zeros(z.shape, dtype=np.uint8)
+    codes[:, :6] = CANDIDATE
+    codes[(z > 0) & (codes == 0)] = GRAZING
+    segs = segment(codes == CANDIDATE, z, SegmentConfig())
+    small = np.zeros(len(segs.counts) - 1, dtype=bool)
+    grown, left, _ = grow(segs, small, codes, GRAZING, BAND, SUPPORT, z, label_code=CANDIDATE, lonely=0.005)
+    box = grown.labels[5, 5]
+    assert grown.labels[5, 6] == box and grown.labels[5, 7] == box and grown.labels[5, 8] == 0 and left[5, 8]
+    assert grown.labels[2, 6] == box and grown.labels[2, 7] == box
+    segs = segment(codes == CANDIDATE, z, SegmentConfig())
+    through, _, _ = grow(segs, small, codes, GRAZING, BAND, SUPPORT, z, label_code=CANDIDATE)
+    assert through.labels[5, 8] == box  # without the rule: the growth goes on through it
+
+
 @pytest.mark.parametrize("seed", range(20))
 def test_a_growth_takes_only_what_it_holds_and_keeps_what_was_inside(seed: int) -> None:
     """grow_to_take over random shapes and points: a taken point ends inside its part with the
@@ -128,7 +174,7 @@ def test_flying_pixels_no_longer_close_the_gaps() -> None:
     in their middle centimetre at most 25 cm^3 of 120 per frame and at most 60 % of what the fit
     gives when every flying pixel shapes its part (measured: 4.7 / 9.8 / 20.3 / 11.1 against
     25.4 / 47.7 / 64.5 / 48.8 cm^3, crowded / 1280x720 / top-down / rolled), a free slot of at
-    least 2 mm through every gap (measured >= 4.5 mm; 0 mm for every can-box gap before); the
+    least 2 mm through every gap (0 mm for every can-box gap before flying pixels were set apart); the
     contract still holds and every object keeps 99.5 % of its points inside."""
     off = replace(PerceptionConfig(), flying_apart=0.0)
     for kind in ("crowded", "crowded_hd", "top_down", "rolled"):
@@ -140,6 +186,23 @@ def test_flying_pixels_no_longer_close_the_gaps() -> None:
         assert min(sc["gap_free"]) >= 0.002 and not sc["merged"], (kind, sc["gap_free"])
         assert sc["min_inside"] >= 0.995, (kind, sc["objects"])
         cov = verify_coverage(res)  # every point the contract requires is inside, re-tested
+        assert cov.coverage == 1.0 and cov.noise == res.coverage.noise
+
+
+@pytest.mark.parametrize("kind", ["crowded", "crowded_hd", "top_down", "rolled"])
+def test_every_gap_stays_open_over_sensor_seeds(kind: str) -> None:
+    """Nine more draws of the sensor model (seeds 1-9) of each crowded kind: a free slot of at least
+    2 mm through every 2 cm gap (measured >= 3.5 mm over seeds 0-9; 150 of these 160 gaps, 36 of
+    the 40 can-box ones, before a flying pixel stopped joining pieces to its object, parts faced
+    the widest gap and a flying pixel grew its part by at most 1.5 mm), no pair merged, every
+    object >= 99.5 % inside, the contract verified."""
+    for seed in range(1, 10):
+        r = make(kind, seed=seed)
+        res = perceive_frame(r.frame)
+        sc = score(res, r, crowded_scene()[1])
+        assert min(sc["gap_free"]) >= 0.002 and not sc["merged"], (kind, seed, sc["gap_free"])
+        assert sc["min_inside"] >= 0.995, (kind, seed, sc["objects"])
+        cov = verify_coverage(res)
         assert cov.coverage == 1.0 and cov.noise == res.coverage.noise
 
 

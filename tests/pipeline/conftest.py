@@ -83,3 +83,14 @@ def procs() -> Iterator[Procs]:
 def ports() -> object:
     """``ports(n)``: n free loopback ports."""
     return free_ports
+
+
+@pytest.fixture
+def nowhere() -> Iterator[int]:
+    """A loopback port bound by this test and not listening, for the whole test: a node told to
+    connect there is refused, and no other test's node can take it (a neighbouring port might be
+    another test's, and join the two tests' networks)."""
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    yield s.getsockname()[1]
+    s.close()

@@ -40,9 +40,9 @@ def _message(root: Path, stamp: float, index: int = 7) -> RGBDMessage:
                        T_base_camera=frame.T_base_camera)  # fmt: skip
 
 
-def _live_node(procs, port: int, *extra: str):
+def _live_node(procs, port: int, nowhere: int, *extra: str):
     return procs.start("-m", "pipeline.cli", "perception-node", "--rgbd-key", "ppc/rgbd/**",
-                       "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{port + 1}", *extra)  # fmt: skip
+                       "--listen", f"tcp/127.0.0.1:{port}", "--connect", f"tcp/127.0.0.1:{nowhere}", *extra)  # fmt: skip
 
 
 def _wait(cond, timeout: float) -> bool:
@@ -80,13 +80,13 @@ class Client:
         self.bus.close()
 
 
-def test_a_frame_sent_when_alive_appears_is_perceived(ports, procs, arm_dataset) -> None:
+def test_a_frame_sent_when_alive_appears_is_perceived(ports, procs, nowhere, arm_dataset) -> None:
     """Issue 14 item 4: the token is declared once the subscribers and queryables are up."""
     for attempt in range(3):
         (port,) = ports(1)
         client = Client(port)
         try:
-            node = _live_node(procs, port, "--stride", "2")
+            node = _live_node(procs, port, nowhere, "--stride", "2")
             _alive(client, procs, node)
             client.bus.put("ppc/rgbd/front", _message(arm_dataset, time.time(), attempt).to_bytes())
             if not _wait(client.sets.__len__, 30):
@@ -100,14 +100,14 @@ def test_a_frame_sent_when_alive_appears_is_perceived(ports, procs, arm_dataset)
         assert code == 0, err
 
 
-def test_warnings_and_state_on_the_wire(ports, procs, arm_dataset, tmp_path) -> None:
+def test_warnings_and_state_on_the_wire(ports, procs, nowhere, arm_dataset, tmp_path) -> None:
     """The arm is in view and no joints are known: the set carries the warning, and so does the
     perception state; a malformed RGB-D message is counted there by reason."""
     (port,) = ports(1)
     summary = tmp_path / "perception.json"
     client = Client(port)
     try:
-        node = _live_node(procs, port, "--joints", "none", "--summary", str(summary))
+        node = _live_node(procs, port, nowhere, "--joints", "none", "--summary", str(summary))
         _alive(client, procs, node)
         client.bus.put("ppc/rgbd/front", b"PPCD-not-a-frame", block=True)
         assert _wait(lambda: any(s.rejected for s in client.states), 10)
@@ -130,7 +130,7 @@ def test_warnings_and_state_on_the_wire(ports, procs, arm_dataset, tmp_path) -> 
 
 
 @pytest.mark.parametrize("source", ["joint_state", "state"])
-def test_live_joints_remove_the_arm(ports, procs, arm_dataset, source) -> None:
+def test_live_joints_remove_the_arm(ports, procs, nowhere, arm_dataset, source) -> None:
     """Joint positions from the driver (joint_state) or the motion node (state), matched to the
     frame's stamp: the whole arm is removed and no warning is given; a frame stamped long before
     any joint sample gets the warning instead."""
@@ -153,7 +153,7 @@ def test_live_joints_remove_the_arm(ports, procs, arm_dataset, source) -> None:
 
     thread = threading.Thread(target=publish_joints, daemon=True)
     try:
-        node = _live_node(procs, port, "--joints", source)
+        node = _live_node(procs, port, nowhere, "--joints", source)
         _alive(client, procs, node)
         thread.start()
         time.sleep(0.5)  # joint samples around the frame's stamp

@@ -102,10 +102,17 @@ def test_perception_killed_then_restarted(ports, procs) -> None:
 
     try:
         moving = wait(lambda s: s.status == "moving" and len(s.obstacles) > 3, 60)
-        # a late joiner gets the latest set from perception's queryable: the set the motion applies
-        # the query returns with the reply; 10 s only bounds it (a CI run under load got none in 2 s)
-        replies = bus.get("ppc/obstacles", timeout=10.0)
-        assert len(replies) == 1
+        # a late joiner gets the latest set from perception's queryable: the set the motion applies.
+        # This session opened before the perception node listened, so its own link to it comes with
+        # Zenoh's connect retry (backing off to seconds), possibly after the motion is moving: a
+        # query before that link has no queryable to reach and returns at once with no reply (CI
+        # runs under load). Asked again until the link is up, within 10 s.
+        t_query = time.monotonic()
+        replies = bus.get("ppc/obstacles", timeout=2.0)
+        while not replies and time.monotonic() - t_query < 10.0:
+            time.sleep(0.1)
+            replies = bus.get("ppc/obstacles", timeout=2.0)
+        assert len(replies) == 1, f"{len(replies)} replies in {time.monotonic() - t_query:.2f} s"
         latest = ObstacleSet.from_bytes(replies[0])
         assert set(latest.ids()) == set(moving.obstacles) and "table" in moving.obstacles
         perception.kill()
@@ -127,7 +134,7 @@ def test_perception_killed_then_restarted(ports, procs) -> None:
         assert code == 0, err
 
 
-def test_live_rgbd_frames_to_obstacles(ports, procs, tmp_path: Path) -> None:
+def test_live_rgbd_frames_to_obstacles(ports, procs, nowhere, tmp_path: Path) -> None:
     """A camera publishing binary RGB-D frames on ppc/rgbd/<camera>; perception answers with obstacles."""
     from perception.frames import open_dataset
     from pipeline.protocol import RGBDMessage
@@ -135,7 +142,7 @@ def test_live_rgbd_frames_to_obstacles(ports, procs, tmp_path: Path) -> None:
     (pp,) = ports(1)
     summary = tmp_path / "perception.json"
     node = procs.start("-m", "pipeline.cli", "perception-node", "--rgbd-key", "ppc/rgbd/**", "--stride", "2",
-                       "--listen", f"tcp/127.0.0.1:{pp}", "--connect", f"tcp/127.0.0.1:{pp + 1}", "--summary", str(summary))  # fmt: skip
+                       "--listen", f"tcp/127.0.0.1:{pp}", "--connect", f"tcp/127.0.0.1:{nowhere}", "--summary", str(summary))  # fmt: skip
     frame = open_dataset(DATASET).read(0)
     depth_mm = np.round(frame.depth * 1000).astype(np.uint16)
     msg = RGBDMessage(frame.color, depth_mm, frame.intrinsics.fx, frame.intrinsics.fy, frame.intrinsics.cx, frame.intrinsics.cy,
