@@ -25,6 +25,8 @@ from perception.segment import SegmentConfig, Segments, segment
 from perception.table import Table
 from perception.workspace import BAND, CANDIDATE, GRAZING, NOISE, OBJECT, SLAB, SUPPORT
 
+COMPONENT_POINTS = 440  # points that cost what one component's fixed work does (groups' halves)
+
 
 @dataclass(frozen=True)
 class ClusterOptions:
@@ -177,8 +179,11 @@ def groups(
     known = (segs.starts[1:-1], segs.starts[2:], np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3)))
     noise = np.zeros(k, dtype=bool)
     span = np.zeros(k)
-    half = int(np.searchsorted(segs.starts[1:-1], segs.starts[1] + len(segs.order) // 2))
-    halves = [(0, min(max(half, 1), k)), (min(max(half, 1), k), k)]
+    # halves of equal cost: a component costs its points plus a fixed part (its split's set-up,
+    # about as much as COMPONENT_POINTS points: measured at 1280x720, 14 ns a point, 6 us a component)
+    cost = np.cumsum(segs.counts[1:] + COMPONENT_POINTS)
+    half = min(max(int(np.searchsorted(cost, cost[-1] / 2)) + 1, 1), k)
+    halves = [(0, half), (half, k)]
     sizes = [int(segs.starts[b + 1] - segs.starts[a + 1]) for a, b in halves]
     work = partial(_group_half, f, codes, segs, opts, pts_all, order, known, noise, span)
     cut_parts = run_ordered(work, halves, sizes, opts.workers, lambda: None)

@@ -425,4 +425,4 @@ def move_components(segs: Segments, into: Segments, target: NDArray[np.int32]) -
     starts = into.starts + np.searchsorted(lab, np.arange(len(into.starts)), side="left")
     new_counts = into.counts + np.bincount(lab, minlength=len(into.counts))
     assert k == len(rest.counts) - 1
-    return rest, Segments(into.labels, new_counts, order.astype(np.intp), starts.astype(np.intp))
+    return rest, Segments(into.labels, new_counts, order.astype(np.intp, copy=False), starts.astype(np.intp))
