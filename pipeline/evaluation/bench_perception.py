@@ -208,6 +208,14 @@ def report(r: Run, stride: int) -> None:
         + str([round(sum(o.shape.volume() for o in res.noise) * 1e6, 1) for _, res, _ in r.results])
         + " cm^3"
     )
+    from perception.free_space import seen_free_taken
+
+    free = [seen_free_taken(res) for _, res, _ in r.results]
+    print(
+        "   seen-free table the obstacles take (support rays 1 / 2 / 4 cm above it, perception.free_space) "
+        + str([[round(100 * t, 1) for t in f.taken] for f in free])
+        + " %"
+    )
     exps: dict[float, int] = {}
     for _, res, _ in r.results:
         for o in res.objects:
