@@ -178,11 +178,13 @@ def fit_clusters(
 
 
 def noise_obstacles(
-    boxed: list[Cluster], T: NDArray[np.float64], fit_config: FitConfig
+    boxed: list[Cluster], T: NDArray[np.float64], fit_config: FitConfig, first: int = 1
 ) -> list[PerceivedObstacle]:
-    """The boxes of the noise left uncovered (perception.clusters.cover_noise), ``noise1``, ...:
-    :func:`perception.fit.fit_box`'s shapes in the base frame (``T``: fit -> base, rigid), batched
-    as :func:`_to_base` (the same values as one ``to_frame(fit_box(...).shape)`` each)."""
+    """The boxes of the noise left uncovered (perception.clusters.cover_noise; the full-resolution
+    pass's, perception.full_res), ``noise<first>``, ...: :func:`perception.fit.fit_box`'s shapes,
+    at least ``ClusterOptions.noise_semi_axis`` wide, in the base frame (``T``: fit -> base,
+    rigid), batched as :func:`_to_base` (the same values as one ``to_frame(fit_box(...).shape)``
+    each)."""
     if not boxed:
         return []
     lo = np.array([c.box[0] for c in boxed], dtype=np.float64)  # type: ignore[index]
@@ -195,7 +197,7 @@ def noise_obstacles(
     rotations = R @ np.broadcast_to(np.eye(3), (len(boxed), 3, 3))
     return [
         PerceivedObstacle(
-            f"noise{j + 1}",
+            f"noise{first + j}",
             "object",
             Superellipsoid.trusted(centres[j], axes[j], m, rotations[j]),
             None,

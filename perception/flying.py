@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from motion.superellipsoid import Superellipsoid, levels
 from perception.cloud import flat_points
 from perception.clusters import Cluster, FrameState
+from perception.grow import no_neighbour_within
 from perception.result import PerceivedObstacle
 from perception.workspace import NOISE, OBJECT
 
@@ -74,19 +75,8 @@ def _apart(
         if p < n - 1 and vf[p + 1] and abs(zf[p + 1] - d) <= distance:
             continue
         i = p // w
-        j = p - i * w
-        near = False
-        for a in range(max(i - 1, 0), min(i + 2, h)):
-            if a == i:
-                continue  # its row: tested above
-            for b in range(max(j - 1, 0), min(j + 2, w)):
-                q = a * w + b
-                if vf[q] and abs(zf[q] - d) <= distance:
-                    near = True
-                    break
-            if near:
-                break
-        out[t] = not near
+        # every 8-neighbour (the row's two again: not within, as just tested)
+        out[t] = no_neighbour_within(zf, vf, i, p - i * w, w, h, float(distance))
     return out
 
 

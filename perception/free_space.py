@@ -25,7 +25,7 @@ from perception.fit_kernels import near_centres
 from perception.result import PerceptionResult
 from perception.workspace import SLAB, SUPPORT
 
-__all__ = ["SeenFree", "seen_free_points", "seen_free_taken"]
+__all__ = ["SeenFree", "inside_any", "seen_free_points", "seen_free_taken"]
 
 
 @dataclass
@@ -38,22 +38,39 @@ class SeenFree:
     taken: list[float]  # fraction, 0..1
 
 
-def seen_free_points(result: PerceptionResult, height: float, step: int = 4) -> NDArray[np.float64]:
-    """Base-frame points (k, 3) of the rays from the camera to every ``step``-th support pixel of
-    ``result.grid``, each where its ray is ``height`` (m) above the support plane (a ray whose
-    point lies that high already has none). No support trusted: none."""
+def _support_rays(
+    result: PerceptionResult, step: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Camera-frame points (k, 3) of every ``step``-th support pixel of ``result.grid`` and their
+    heights above the support plane (k,); None without a trusted support."""
     g = result.grid
     if result.plane is None or g is None:
-        return np.zeros((0, 3))
+        return None
     codes = g.codes.reshape(-1)
     pix = np.flatnonzero((codes == SUPPORT) | (codes == SLAB))[:: max(1, int(step))]
-    cam = flat_points(g.depth, pix, g.intrinsics, g.stride).astype(np.float64)  # camera frame
-    n, off = result.plane.normal, float(result.plane.offset)  # height = n . x + off; camera: off
-    own = cam @ n + off
+    cam = flat_points(g.depth, pix, g.intrinsics, g.stride).astype(np.float64)
+    return cam, cam @ result.plane.normal + float(result.plane.offset)
+
+
+def _at_height(
+    result: PerceptionResult, rays: tuple[NDArray[np.float64], NDArray[np.float64]] | None, height: float
+) -> NDArray[np.float64]:
+    """Base-frame points of ``rays`` (:func:`_support_rays`) where each is ``height`` above the plane."""
+    if rays is None or result.plane is None:
+        return np.zeros((0, 3))
+    cam, own = rays
+    off = float(result.plane.offset)  # height = n . x + off: the camera's own height
     ok = own < height  # the ray reaches the height before its point (the camera is higher)
     lam = (off - height) / (off - own[ok])  # lam * P lies ``height`` above the plane, in front of P
     q = cam[ok] * lam[:, None]
     return q @ result.T_base_camera[:3, :3].T + result.T_base_camera[:3, 3]
+
+
+def seen_free_points(result: PerceptionResult, height: float, step: int = 4) -> NDArray[np.float64]:
+    """Base-frame points (k, 3) of the rays from the camera to every ``step``-th support pixel of
+    ``result.grid``, each where its ray is ``height`` (m) above the support plane (a ray whose
+    point lies that high already has none). No support trusted: none."""
+    return _at_height(result, _support_rays(result, step), height)
 
 
 def seen_free_taken(
@@ -64,15 +81,16 @@ def seen_free_taken(
     noise box (not the table's slab)."""
     hs = tuple(float(h) for h in heights)
     shapes = [o.shape for o in result.objects + result.noise]
+    rays = _support_rays(result, step)  # the support points once, every height from them
     samples, taken = [], []
     for h in hs:
-        pts = seen_free_points(result, h, step)
+        pts = _at_height(result, rays, h)
         samples.append(len(pts))
-        taken.append(float(_inside_any(shapes, pts).mean()) if len(pts) else 0.0)
+        taken.append(float(inside_any(shapes, pts).mean()) if len(pts) else 0.0)
     return SeenFree(hs, samples, taken)
 
 
-def _inside_any(shapes: list[Superellipsoid], points: NDArray[np.float64]) -> NDArray[np.bool_]:
+def inside_any(shapes: Sequence[Superellipsoid], points: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Which points (k, 3) lie inside at least one of ``shapes`` (each tested on the points within
     its bounding sphere only)."""
     inside = np.zeros(len(points), dtype=bool)

@@ -35,7 +35,7 @@ box), which :func:`perception.result.verify_coverage` re-tests from the obstacle
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numba
@@ -46,7 +46,7 @@ from motion.superellipsoid import Superellipsoid
 from perception.classify import classify
 from perception.cloud import flat_points, rays, valid_mask
 from perception.clusters import Cluster, ClusterOptions, FrameState, cube_boxes
-from perception.fit import fit_box
+from perception.fit_frame import noise_obstacles
 from perception.flying import MAX_GROW, grow_to_take
 from perception.frames import Intrinsics, RGBDFrame
 from perception.geometry import invert
@@ -391,10 +391,5 @@ def full_resolution(
                 objects[n].stats["full_res_scale"] = float(shape.semi_axes[0] / objects[n].shape.semi_axes[0])
                 objects[n].stats["volume"] = shape.volume()
                 objects[n].shape = shape
-    tiny = replace(config.fit, min_semi_axis=ClusterOptions.noise_semi_axis)
-    for j, c in enumerate(full.new_boxes, start=len(noise) + 1):
-        assert c.box is not None
-        part = fit_box(c.box[0], c.box[1], len(c.points), tiny)  # as the grid's noise boxes
-        shape = to_frame(part.shape, T_base_fit, validate=False)
-        noise.append(PerceivedObstacle(f"noise{j}", "object", shape, None, 0, len(c.points), {}, False))
+    noise.extend(noise_obstacles(full.new_boxes, T_base_fit, config.fit, first=len(noise) + 1))
     return full

@@ -27,10 +27,11 @@ from perception.segment import Segments
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _lonely(
+def no_neighbour_within(
     depth: NDArray[np.float32], valid: NDArray[np.bool_], i: int, j: int, w: int, h: int, distance: float
 ) -> bool:
-    """Whether pixel (i, j) (flat arrays, width ``w``) has no valid 8-neighbour within ``distance``."""
+    """Whether pixel (i, j) (flat arrays, width ``w``) has no valid 8-neighbour within ``distance``
+    in depth: a flying pixel (perception.flying's test; here: one that bridges nothing)."""
     d = depth[i * w + j]
     for a in range(max(i - 1, 0), min(i + 2, h)):
         for b in range(max(j - 1, 0), min(j + 2, w)):
@@ -67,7 +68,7 @@ def _nearest_label(
                 continue
             jump = abs(dp - depth[q])
             if out[q] > 0 and dist[q] == 0 and jump < jump_abs + jump_rel * depth[q] and jump < best:
-                if lonely <= 0 or not _lonely(depth, valid, a, b, w, h, lonely):
+                if lonely <= 0 or not no_neighbour_within(depth, valid, a, b, w, h, lonely):
                     found, best, at = out[q], jump, q
     return found, at
 
@@ -113,7 +114,7 @@ def _bfs(
         found, at = _nearest_label(
             out, codes, depth, dist, i, j, w, h, labelled, jump_abs, jump_rel, valid, 0.0
         )
-        if found and lonely > 0 and _lonely(depth, valid, at // w, at % w, w, h, lonely):
+        if found and lonely > 0 and no_neighbour_within(depth, valid, at // w, at % w, w, h, lonely):
             found, _ = _nearest_label(
                 out, codes, depth, dist, i, j, w, h, labelled, jump_abs, jump_rel, valid, lonely
             )
@@ -143,7 +144,7 @@ def _bfs(
                 if (cq == want[0] or cq == want[1]) and out[q] == 0 and abs(depth[q] - dp) < thr:
                     if not tested:
                         tested = True
-                        blocked = _lonely(depth, valid, i, j, w, h, lonely)
+                        blocked = no_neighbour_within(depth, valid, i, j, w, h, lonely)
                     if blocked:
                         break  # it would bridge a free gap: the far side's pixels are another's
                     out[q] = lp

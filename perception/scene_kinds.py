@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from perception.frames import Intrinsics, RGBDFrame
+from perception.free_space import inside_any
 from perception.synthetic import (
     REALSENSE_640,
     NoiseModel,
@@ -224,7 +225,7 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
         if len(pix) == 0:
             continue
         pts = flat_points(g.depth, pix, g.intrinsics, g.stride, result.T_base_camera).astype(np.float64)
-        inside = _inside(result.obstacles, pts)
+        inside = inside_any([o.shape for o in result.obstacles], pts)
         noise = (g.codes.reshape(-1)[pix] == NOISE) & ~inside  # left out as bounded noise
         per.append(
             {
@@ -259,20 +260,14 @@ def score(result: Any, r: Rendering, pairs: list[tuple[int, int]] | None = None)
     }
 
 
-def _inside(obstacles: Any, points: NDArray[np.float64]) -> NDArray[np.bool_]:
-    """Which points (k, 3) are inside at least one of the obstacles (their frame)."""
-    inside = np.zeros(len(points), dtype=bool)
-    for o in obstacles:
-        inside |= o.shape.contains(points)
-    return inside
-
-
 def _in_objects(
     result: Any, points: NDArray[np.float64], to_perceived: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
     """Which points (k, 3; true base frame) are inside an object obstacle of ``result``;
     ``to_perceived``: true base frame -> perception's."""
-    return _inside(result.objects, points @ to_perceived[:3, :3].T + to_perceived[:3, 3])
+    return inside_any(
+        [o.shape for o in result.objects], points @ to_perceived[:3, :3].T + to_perceived[:3, 3]
+    )
 
 
 def _gap_slab(r: Rendering, a: int, b: int) -> tuple[float, float, float]:
