@@ -11,6 +11,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from perception.hollow import HOLLOW_BINS, HOLLOW_CELLS, HOLLOW_SPAN, hollow, hollow_cut
+
 THREE_PIECE_GAIN = 0.85  # a three-piece cut must beat the best two-piece cut by 15 % ...
 THREE_PIECE_RATIO = 0.5  # ... and halve the part's box volume
 
@@ -75,14 +77,13 @@ def cut_kernel(
         whole = left[n - 1]
         a0, a1 = s[0, ax], s[n - 1, ax]
         # two pieces: the left holds s[: i + 1]; each side needs enough points and extent
-        for i in range(n - 1):
-            if i < min_count - 1 or i >= n - min_count:
-                continue
-            if not (
-                s[i, ax] < s[i + 1, ax] and s[i, ax] - a0 >= min_extent and a1 - s[i + 1, ax] >= min_extent
-            ):
+        for i in range(min_count - 1, n - min_count):
+            if not s[i, ax] < s[i + 1, ax]:
                 continue
             total = left[i] + right[i + 1]
+            thin = s[i, ax] - a0 < min_extent or a1 - s[i + 1, ax] < min_extent
+            if thin and not total < ratio3 * whole:
+                continue  # a thin piece only for a strong gain (a bin's wall, seen edge-on)
             if total < best:
                 best, best_ax, best_t = total, ax, 0.5 * (s[i, ax] + s[i + 1, ax])
         if ax != 2 or bins < 3 or n < 3 * min_count or best < split_ratio * whole:
@@ -146,6 +147,18 @@ def cut_kernel(
     # boxes and cans a little better than one box, and fewer, larger parts are preferred
     if b3 < gain3 * best and b3 < ratio3 * whole:
         return b3, b3_ax, b3_t1, b3_t2, 2
+    if (
+        bins >= 3
+        and n >= 4 * min_count
+        and not best < split_ratio * whole
+        and hollow(local, HOLLOW_CELLS, HOLLOW_SPAN)
+    ):
+        for ax in range(2):  # a ring or a U in plan (perception.hollow), held to the same strong gain
+            v, t1, t2 = hollow_cut(local, orders, ax, min_count, floor, HOLLOW_BINS)
+            if v < b3:
+                b3, b3_ax, b3_t1, b3_t2 = v, ax, t1, t2
+        if b3 < ratio3 * whole:
+            return b3, b3_ax, b3_t1, b3_t2, 2
     return best, best_ax, best_t, 0.0, 0 if best_ax < 0 else 1
 
 
@@ -163,7 +176,9 @@ def best_cut(
     the sorted coordinates; three pieces, along z only (a lamp: base, pole, shade; no single cut
     helps there): pairs of ``bins`` evenly spaced positions, tried when two pieces save less than
     ``split_ratio`` and taken when 15 % better than two and under half the part's box. Each piece
-    keeps ``min_count`` points and ``min_extent`` metres along the axis; volume is inf when no cut
+    keeps ``min_count`` points and ``min_extent`` metres along the axis (a thinner piece, a wall
+    seen edge-on, only when the cut halves the box); a ring or a U in plan, wider than
+    ``HOLLOW_SPAN``, is cut into its sides (:mod:`perception.hollow`); volume is inf when no cut
     qualifies. O(n log n + bins^2) per axis (numba: it runs once per tree node, on a few hundred
     points, where numpy's per-call overhead dominated). ``orders``: the points' order along each
     axis (3, n), if known (a piece's, from its parent's)."""

@@ -6,8 +6,9 @@ given, else any plane facing the camera (a top-down or a rolled camera has no pr
 direction). Several such planes can exist (the floor, a chair seat, the tops of clutter, a wall
 seen from a rolled camera); :mod:`perception.support` judges each on the sample (is it opaque,
 does anything stand on it) and picks the support, or says why none can be trusted. The table
-region is then the largest connected patch of inlier pixels, which keeps a coplanar chair seat
-next to the table out of the table's extent.
+region is then the largest connected patch of inlier pixels and the patches that are one surface
+with it (:mod:`perception.table_region`): the floor of a bin seen on both sides of a heap, but not
+a coplanar chair seat next to the table.
 
 The table frame: z along the table normal pointing up (towards the camera side), origin on the
 table where the optical axis meets it (or under the camera if the axis misses it), x along the
@@ -30,6 +31,7 @@ from perception.frames import Intrinsics
 from perception.geometry import convex_hull, min_area_angle, oriented_box, rot_z
 from perception.plane_fit import band_moments, sample_moments
 from perception.support import Choice, SupportConfig, choose, judge
+from perception.table_region import plane_sides, table_region
 
 
 @dataclass(frozen=True)
@@ -59,46 +61,6 @@ class Plane:
         factor *= z
         factor += np.float32(self.offset)
         return factor
-
-
-@numba.njit(cache=True, nogil=True)
-def _plane_inliers(
-    z: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-    fu: NDArray[np.float32],
-    fv: NDArray[np.float32],
-    g: int,
-    n: NDArray[np.float32],
-    offset: np.float32,
-    thr: np.float32,
-) -> NDArray[np.uint8]:
-    h, w = (z.shape[0] + g - 1) // g, (z.shape[1] + g - 1) // g
-    out = np.empty((h, w), dtype=np.uint8)
-    col = np.empty(w, dtype=np.float32)
-    for j in range(w):
-        col[j] = n[0] * fu[j * g] + n[2]
-    for i in range(h):
-        r = n[1] * fv[i * g]
-        for j in range(w):  # Plane.height_grid's float32 operations, in its order
-            hgt = (r + col[j]) * z[i * g, j * g] + offset
-            out[i, j] = valid[i * g, j * g] & (abs(hgt) < thr)
-    return out
-
-
-def plane_inliers(
-    z: NDArray[np.float32],
-    valid: NDArray[np.bool_],
-    fu: NDArray[np.float32],
-    fv: NDArray[np.float32],
-    g: int,
-    plane: Plane,
-    threshold: float,
-) -> NDArray[np.uint8]:
-    """1 (uint8) where a valid pixel of every ``g``-th row and column of the grid depth ``z`` is
-    within ``threshold`` metres of ``plane`` (its height as :meth:`Plane.height_grid` computes it,
-    in float32), else 0: one compiled pass, no image-sized temporaries."""
-    n = plane.normal.astype(np.float32)
-    return _plane_inliers(z, valid, fu, fv, int(g), n, np.float32(plane.offset), np.float32(threshold))
 
 
 @dataclass(frozen=True)
@@ -397,9 +359,7 @@ def find_table(
     (m): see :func:`table_slab`. Raises :class:`FrameError` when no
     up-facing plane has enough support; ``Table.choice.trusted`` is False (with the reason) when
     the chosen plane cannot be trusted as the support (:mod:`perception.support`). (One pass
-    through candidates, choice, refinement, region and slab: kept together, a little over 60 lines.)"""
-    import cv2
-
+    through candidates, choice, refinement, region and slab: kept together.)"""
     sample = sample_points(z, valid, intr, stride, config.sample_stride)
     merged = candidate_planes(sample, T_base_camera, config, prior)
     choice = choose(
@@ -419,15 +379,13 @@ def find_table(
 
     g = config.region_stride
     fu, fv = rays(intr, stride)
-    inliers = plane_inliers(z, valid, fu, fv, g, plane, config.inlier_threshold)
-    n_lab, labels = cv2.connectedComponents(inliers, connectivity=8)  # (the stats variant is 4x slower)
-    if n_lab < 2:
+    region, area = table_region(
+        plane_sides(z, valid, fu, fv, g, plane.normal, plane.offset, config.inlier_threshold)
+    )
+    if area == 0:
         raise FrameError("no table in view: the chosen plane has no inlier pixels")
-    areas = np.bincount(labels.reshape(-1), minlength=n_lab)
-    biggest = 1 + int(np.argmax(areas[1:]))
-    region = labels == biggest
     T_ct = table_frame(plane)
-    step = max(1, int(math.sqrt(areas[biggest] / 3000)))  # a few thousand points suffice for a hull
+    step = max(1, int(math.sqrt(area / 3000)))  # a few thousand points suffice for a hull
     rows, cols = np.nonzero(region[::step, ::step])
     pts = pixel_points(z, rows * (step * g), cols * (step * g), intr, stride).astype(np.float64)
     xy = (pts - T_ct[:3, 3]) @ T_ct[:3, :2]
@@ -438,7 +396,7 @@ def find_table(
         region,
         hull,
         table_slab(hull, config, slab_band, slab_grow),
-        int(areas[biggest]) * g * g,
+        area * g * g,
         len(merged),
         visible_rect(hull),
         choice,

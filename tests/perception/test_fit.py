@@ -135,7 +135,11 @@ def test_fitting_is_fast() -> None:
 
 
 def _two_piece_brute_force(local, min_count, floor, min_extent):
-    """Every two-piece cut of every axis, boxes from scratch."""
+    """Every two-piece cut of every axis, boxes from scratch; a piece thinner than min_extent only
+    when the cut halves the box."""
+    from perception.cuts import THREE_PIECE_RATIO
+
+    whole = np.prod(np.maximum(np.ptp(local, axis=0), floor))
     best = (np.inf, -1, ())
     for ax in range(3):
         a = np.sort(np.unique(local[:, ax]))
@@ -144,9 +148,9 @@ def _two_piece_brute_force(local, min_count, floor, min_extent):
             left, right = local[local[:, ax] <= lo], local[local[:, ax] >= hi]
             if len(left) < min_count or len(right) < min_count:
                 continue
-            if lo - a[0] < min_extent or a[-1] - hi < min_extent:
-                continue
             vol = sum(np.prod(np.maximum(np.ptp(p, axis=0), floor)) for p in (left, right))
+            if min(lo - a[0], a[-1] - hi) < min_extent and not vol < THREE_PIECE_RATIO * whole:
+                continue
             if vol < best[0] - 1e-15:
                 best = (vol, ax, (t,))
     return best
@@ -158,9 +162,14 @@ def test_best_cut_is_the_brute_force_optimum(seed: int) -> None:
     local = np.round(
         rng.uniform(0, 0.2, (120, 3)), 3 if seed % 2 else 6
     )  # with and without equal coordinates
+    if seed >= 2:  # a thin wall far off: cut off although thinner than min_extent
+        wall = rng.uniform(0, 0.2, (12, 3)) * [0.02, 1, 1] + [0.6, 0, 0]
+        local = np.vstack([local, np.round(wall, 3 if seed % 2 else 6)])
     vol, ax, thr = best_cut(local, 10, 0.002, 0.01, bins=0)
     ref = _two_piece_brute_force(local, 10, 0.002, 0.01)
     assert ax == ref[1] and vol == pytest.approx(ref[0], rel=1e-12) and thr == pytest.approx(ref[2])
+    if seed >= 2:
+        assert ax == 0 and 0.2 < thr[0] < 0.6
 
 
 def test_a_stack_is_cut_in_three_along_z() -> None:

@@ -3,11 +3,15 @@ the choice of the supporting plane, the slab, and the region's inlier mask."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from perception.cloud import pixel_points, rays, valid_mask
 from perception.frames import Intrinsics
-from perception.table import Plane, TableConfig, find_table, plane_inliers, ransac_planes, refine_plane
+from perception.table import Plane, TableConfig, find_table, ransac_planes, refine_plane
+from perception.table_region import ON, plane_sides
 
 INTR = Intrinsics(160, 120, 120.0, 120.0, 79.5, 59.5, 1000.0)
 
@@ -57,7 +61,7 @@ def test_the_table_is_the_highest_supported_plane() -> None:
     assert abs(table.slab.center[2] + 0.1) < 1e-9  # slab centre 0.1 m below the top
 
 
-def test_plane_inliers_are_the_height_grid_band_on_every_gth_pixel() -> None:
+def test_the_plane_band_is_the_height_grid_band_on_every_gth_pixel() -> None:
     """The compiled inlier mask of the table region is the float32 height test, pixel for pixel."""
     z, up, height = _scene()
     valid = valid_mask(z, 0.15, 3.0)
@@ -68,6 +72,77 @@ def test_plane_inliers_are_the_height_grid_band_on_every_gth_pixel() -> None:
     for g in (1, 2, 3):
         heights = plane.height_grid(noisy[::g, ::g], fu[::g], fv[::g])
         want = valid[::g, ::g] & (np.abs(heights) < np.float32(0.01))
-        got = plane_inliers(noisy, valid, fu, fv, g, plane, 0.01)
-        assert got.dtype == np.uint8 and np.array_equal(got.view(bool), want)
+        got = plane_sides(noisy, valid, fu, fv, g, plane.normal, plane.offset, 0.01)
+        assert got.dtype == np.uint8 and np.array_equal(got == ON, want)
         assert 0 < want.sum() < want.size
+
+
+def test_the_table_region_joins_patches_split_by_what_stands_on_it() -> None:
+    """perception.table_region: floor patches on both sides of a heap (ON, parted by ABOVE pixels)
+    are one region; a coplanar patch reached only across BELOW (the floor past the table's edge)
+    or across EDGE (an occluding edge), or a speck under 2 % of the largest patch, is not."""
+    from perception.table_region import ABOVE, BELOW, EDGE, ON, table_region
+
+    sides = np.full((60, 100), BELOW, dtype=np.uint8)
+    sides[:, :40] = ON  # the largest patch
+    sides[:, 40:50] = ABOVE  # a heap standing on the plane
+    sides[:, 50:75] = ON  # the floor beyond the heap
+    sides[:, 85:] = ON  # a coplanar surface past a drop (columns 75-84 stay BELOW)
+    region, area = table_region(sides)
+    assert region[:, :40].all() and region[:, 50:75].all() and not region[:, 85:].any()
+    assert area == 60 * 65
+    sides[:, 75:85] = EDGE
+    assert table_region(sides)[1] == 60 * 65
+    sides[:, 75:85] = ABOVE
+    assert table_region(sides)[1] == 60 * 80
+    speck = np.full((60, 100), ABOVE, dtype=np.uint8)
+    speck[:, :50] = ON
+    speck[10, 80] = speck[10, 81] = ON  # 2 pixels, under 2 % of 3000
+    region, area = table_region(speck)
+    assert region[:, :50].all() and not region[10, 80] and area == 3000
+    assert table_region(np.full((5, 5), ABOVE, dtype=np.uint8))[1] == 0
+
+
+def test_a_bins_floor_seen_around_the_heap_is_support() -> None:
+    """On the shared gqcnn-bin frames the heap parts the bin floor into two or three patches: every
+    patch is support (it was only the largest: the rest became objects, fused with the walls)."""
+    from perception.frames import open_dataset
+    from perception.perceive import Perceiver
+    from perception.workspace import BAND, SLAB, SUPPORT
+
+    root = Path(__file__).resolve().parents[3] / "shared" / "data" / "gqcnn-bin"
+    if not root.is_dir():
+        pytest.skip(f"{root} (the shared real frames) is absent")
+    perceiver = Perceiver()
+    for frame in open_dataset(root).frames():
+        r = perceiver.perceive(frame)
+        g = r.grid
+        assert g is not None and r.plane is not None and not r.warnings
+        h = r.plane.height_grid(g.depth, *rays(g.intrinsics, g.stride))
+        floor = g.valid & (np.abs(h) < 0.005)
+        codes = g.codes
+        on_support = np.isin(codes, [SUPPORT, SLAB, BAND])
+        assert on_support[floor].mean() > 0.97, frame.name
+
+
+def test_patches_join_across_a_continuous_surface_not_across_an_occluding_edge() -> None:
+    """perception.table_region.plane_sides marks the pixels above the plane at a depth jump EDGE,
+    and the region does not cross them: a camera 1 m above the table, a 10 cm block parting the
+    table (its outline is a jump: two patches stay apart), then a ridge rising smoothly out of
+    the table and back (a bin's wall: one region)."""
+    from perception.table_region import ABOVE, EDGE, ON, plane_sides, table_region
+
+    intr = Intrinsics(100, 60, 100.0, 100.0, 49.5, 29.5, 1000.0)
+    fu, fv = rays(intr)
+    plane = Plane(np.array([0.0, 0.0, -1.0]), 1.0)  # the table at depth 1 m, the camera above it
+    z = np.ones((60, 100), dtype=np.float32)
+    z[:, 40:60] = 0.9  # a block
+    valid = np.ones(z.shape, dtype=bool)
+    sides = plane_sides(z, valid, fu, fv, 1, plane.normal, plane.offset, 0.01)
+    assert (sides[:, 40] == EDGE).all() and (sides[:, 50] == ABOVE).all() and (sides[:, 20] == ON).all()
+    region, area = table_region(sides)
+    assert region[:, :40].all() and not region[:, 60:].any() and area == 60 * 40
+    ridge = np.ones((60, 100), dtype=np.float32)
+    ridge[:, 40:60] -= (10 - np.abs(np.arange(40, 60) - 49.5)).astype(np.float32) * 0.01  # 1 cm a column
+    region, area = table_region(plane_sides(ridge, valid, fu, fv, 1, plane.normal, plane.offset, 0.01))
+    assert area > 60 * 80 and region[:, :40].all() and region[:, 61:].all()
