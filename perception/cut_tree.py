@@ -5,12 +5,12 @@ The same tree, step for step, as :func:`perception.tree.grow_tree` and :func:`pe
 (the reference, kept for the tests): the root is oriented by the minimum-area rectangle around the
 sample's footprint, every piece keeps the root's frame (so its sort orders are its parent's,
 restricted), each step cuts the leaf whose best cut (:func:`perception.cuts.cut_kernel`) saves the
-most box volume (ties: the last such leaf) while the pieces' boxes take less than ``split_ratio``
-of its own, a three-piece cut that would exceed ``max_parts`` is searched again as two pieces. A
-node is a row of flat arrays: its cut (axis, thresholds) and its first child (children are
-consecutive rows). Routing evaluates each point's coordinates in the root frame once, with the
-arithmetic of :func:`perception.tree._partition`, and walks it down: each point lands in exactly
-one leaf, so containment (over every point of each leaf) covers every point.
+most box volume (ties: the last such leaf) while the cut qualifies (:func:`perception.cuts.qualifies`),
+a three-piece cut that would exceed ``max_parts`` is searched again as two pieces. A node is a
+row of flat arrays: its cut (axis, thresholds) and its first child (children are consecutive rows).
+Routing evaluates each point's coordinates in the root frame once, with the arithmetic of
+:func:`perception.tree._partition`, and walks it down: each point lands in exactly one leaf, so
+containment (over every point of each leaf) covers every point.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from perception.cuts import THREE_PIECE_GAIN, THREE_PIECE_RATIO, cut_kernel
+from perception.cuts import THREE_PIECE_GAIN, THREE_PIECE_RATIO, cut_kernel, qualifies
 from perception.tree import axis_value, suborders
 
 CUT_BINS = 32  # evenly spaced positions of the three-piece search (perception.cuts.best_cut's default)
@@ -89,7 +89,7 @@ def grow(
         best, bk = -np.inf, -1
         for k in range(nl):  # the largest saving; max over (saving, k): the last among equals
             nd = leaves[k]
-            if cutv[nd] < split_ratio * box[nd] and box[nd] - cutv[nd] >= best:
+            if qualifies(cutv[nd], box[nd], split_ratio) and box[nd] - cutv[nd] >= best:
                 best, bk = box[nd] - cutv[nd], k
         if bk < 0:
             break

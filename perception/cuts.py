@@ -15,11 +15,19 @@ from perception.hollow import HOLLOW_BINS, HOLLOW_CELLS, HOLLOW_SPAN, hollow, ho
 
 THREE_PIECE_GAIN = 0.85  # a three-piece cut must beat the best two-piece cut by 15 % ...
 THREE_PIECE_RATIO = 0.5  # ... and halve the part's box volume
+SAVING = 0.002  # m^3: a cut saving this much box volume qualifies whatever its ratio (a heap, a wall)
 
 
 def box_volume(lo: NDArray[np.float64], hi: NDArray[np.float64], floor: float) -> float:
     """Volume of the box [lo, hi], each side at least ``floor``."""
     return math.prod(max(float(b - a), floor) for a, b in zip(lo, hi))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def qualifies(cut: float, box: float, split_ratio: float) -> bool:
+    """Is a cut whose pieces' boxes take ``cut`` (m^3) of a part's box ``box`` worth making: under
+    ``split_ratio`` of it (the rule for a small object), or saving ``SAVING`` (a large part)?"""
+    return cut < split_ratio * box or box - cut >= SAVING
 
 
 @numba.njit(cache=True, nogil=True)

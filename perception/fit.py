@@ -103,7 +103,7 @@ class FitConfig:
 
     margin: float = 0.05  # relative: every point p of the object has level(p) * (1 + margin) <= 1
     max_parts: int = 6
-    split_ratio: float = 0.7  # keep a cut when the halves' boxes take less than this of the parent's
+    split_ratio: float = 0.7  # keep a cut when the halves' boxes take less than this of the box (or save 2 l)
     min_part_extent: float = 0.02  # each half spans at least this along the cut axis
     exponents: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0, 4.0, 8.0)  # candidates for m (closed-form: cheap)
     min_semi_axis: float = 0.005

@@ -379,9 +379,8 @@ def find_table(
 
     g = config.region_stride
     fu, fv = rays(intr, stride)
-    region, area = table_region(
-        plane_sides(z, valid, fu, fv, g, plane.normal, plane.offset, config.inlier_threshold)
-    )
+    sides = plane_sides(z, valid, fu, fv, g, plane.normal, plane.offset, config.inlier_threshold)
+    region, area = table_region(sides, z, valid, g)
     if area == 0:
         raise FrameError("no table in view: the chosen plane has no inlier pixels")
     T_ct = table_frame(plane)

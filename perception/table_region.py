@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 JOIN_FRACTION = 0.02  # a patch with this fraction of the largest patch's pixels may join it
-BELOW, ON, ABOVE, EDGE = 0, 1, 2, 3  # plane_sides' codes (BELOW also for an invalid pixel)
+BELOW, ON, ABOVE, EDGE = 0, 1, 2, 3  # plane_sides' codes (BELOW also for an invalid pixel; EDGE: mark_edges)
 JUMP, JUMP_RELATIVE = 0.02, 0.02  # m, and per m of depth: a depth step this large is an occluding edge
 
 
@@ -46,18 +46,8 @@ def _plane_sides(
         r = n[1] * fv[i * g]
         for j in range(w):  # Plane.height_grid's float32 operations, in its order
             hgt = (r + col[j]) * z[i * g, j * g] + offset
-            side = ON if abs(hgt) < thr else (ABOVE if hgt > 0 else BELOW)
-            out[i, j] = side if valid[i * g, j * g] else BELOW
-    for i in range(h):  # ABOVE pixels at a depth jump to any neighbour: an occluding edge
-        for j in range(w):
-            if out[i, j] != ABOVE:
-                continue
-            d = z[i * g, j * g]
-            step = JUMP + JUMP_RELATIVE * d
-            for a in range(max(i - 1, 0), min(i + 2, h)):
-                for b in range(max(j - 1, 0), min(j + 2, w)):
-                    if valid[a * g, b * g] and abs(z[a * g, b * g] - d) > step:
-                        out[i, j] = EDGE
+            on, above = abs(hgt) < thr, hgt >= thr  # ON, ABOVE or BELOW without a branch
+            out[i, j] = (np.uint8(on) + np.uint8(2) * np.uint8(above)) * np.uint8(valid[i * g, j * g])
     return out
 
 
@@ -73,16 +63,83 @@ def plane_sides(
 ) -> NDArray[np.uint8]:
     """Per valid pixel of every ``g``-th row and column of the grid depth ``z``: ON within
     ``threshold`` metres of the plane ``normal . x + offset = 0`` (its height as
-    :meth:`perception.table.Plane.height_grid` computes it, in float32), ABOVE higher, EDGE higher and at a depth jump to a neighbour of the grid, BELOW lower
-    or invalid (uint8): compiled passes."""
+    :meth:`perception.table.Plane.height_grid` computes it, in float32), ABOVE higher, BELOW lower
+    or invalid (uint8): one compiled pass."""
     n = np.asarray(normal).astype(np.float32)
     return _plane_sides(z, valid, fu, fv, int(g), n, np.float32(offset), np.float32(threshold))
 
 
-def table_region(sides: NDArray[np.uint8]) -> tuple[NDArray[np.bool_], int]:
+@numba.njit(cache=True, nogil=True, inline="always")
+def _edge(sides: NDArray[np.uint8], i: int, j: int, a: int, b: int, d: float, e: float) -> None:
+    """Mark ABOVE pixels (i, j) and (a, b), of depths d and e, EDGE if the step between them is a jump."""
+    if abs(e - d) > JUMP + JUMP_RELATIVE * min(d, e):
+        if sides[i, j] == ABOVE:
+            sides[i, j] = EDGE
+        if sides[a, b] == ABOVE:
+            sides[a, b] = EDGE
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_edges(sides: NDArray[np.uint8], z: NDArray[np.float32], ok: NDArray[np.bool_]) -> None:
+    h, w = sides.shape
+    for i in range(h):
+        for j in range(w):
+            if not ok[i, j]:
+                continue
+            d = z[i, j]
+            if j + 1 < w and ok[i, j + 1]:
+                _edge(sides, i, j, i, j + 1, d, z[i, j + 1])
+            if i + 1 < h:
+                if j > 0 and ok[i + 1, j - 1]:
+                    _edge(sides, i, j, i + 1, j - 1, d, z[i + 1, j - 1])
+                if ok[i + 1, j]:
+                    _edge(sides, i, j, i + 1, j, d, z[i + 1, j])
+                if j + 1 < w and ok[i + 1, j + 1]:
+                    _edge(sides, i, j, i + 1, j + 1, d, z[i + 1, j + 1])
+
+
+def mark_edges(sides: NDArray[np.uint8], z: NDArray[np.float32], valid: NDArray[np.bool_], g: int) -> None:
+    """In place: an ABOVE pixel of ``sides`` (every ``g``-th pixel of ``z``) whose depth differs
+    from a valid 8-neighbour's by more than ``JUMP + JUMP_RELATIVE * depth`` becomes EDGE (each
+    pair of neighbours tested once, both marked)."""
+    _mark_edges(sides, np.ascontiguousarray(z[::g, ::g]), np.ascontiguousarray(valid[::g, ::g]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _surfaces(labels: NDArray[np.int32], reach: NDArray[np.int32], n_lab: int) -> NDArray[np.int32]:
+    """Per patch of ``labels``, the component of ``reach`` it lies in (0 for the background)."""
+    out = np.zeros(n_lab, dtype=np.int32)
+    h, w = labels.shape
+    for i in range(h):
+        for j in range(w):
+            k = labels[i, j]
+            if k > 0 and out[k] == 0:
+                out[k] = reach[i, j]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(labels: NDArray[np.int32], keep: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``keep[labels]`` in one pass."""
+    h, w = labels.shape
+    out = np.empty((h, w), dtype=np.bool_)
+    for i in range(h):
+        for j in range(w):
+            out[i, j] = keep[labels[i, j]]
+    return out
+
+
+def table_region(
+    sides: NDArray[np.uint8],
+    z: NDArray[np.float32] | None = None,
+    valid: NDArray[np.bool_] | None = None,
+    g: int = 1,
+) -> tuple[NDArray[np.bool_], int]:
     """The table's region among the ON pixels of ``sides`` (:func:`plane_sides`, h, w) and its
     pixel count (0: no ON pixel): the largest 8-connected ON patch and the patches joined to it
-    (the module's rule)."""
+    (the module's rule). ``z``, ``valid``: the grid ``sides`` was taken on (every ``g``-th pixel),
+    for the depth jumps (:func:`mark_edges`, on ``sides`` in place, only when a patch could join);
+    None: ``sides`` is final."""
     import cv2
 
     n_lab, labels = cv2.connectedComponents((sides == ON).view(np.uint8), connectivity=8)
@@ -94,10 +151,11 @@ def table_region(sides: NDArray[np.uint8]) -> tuple[NDArray[np.bool_], int]:
     join = areas >= JOIN_FRACTION * areas[biggest]
     join[0] = False
     if np.count_nonzero(join) > 1:  # candidates: are they one surface with the largest?
+        if z is not None and valid is not None:
+            mark_edges(sides, z, valid, int(g))
         _, reach = cv2.connectedComponents(((sides == ON) | (sides == ABOVE)).view(np.uint8), connectivity=8)
-        surface = np.zeros(n_lab, dtype=np.int32)
-        surface[labels.reshape(-1)] = reach.reshape(-1)  # a patch lies in one such component
+        surface = _surfaces(labels, reach, n_lab)
         join &= surface == surface[biggest]
-    else:
-        join[biggest] = True
-    return join[labels], int(areas[join].sum())
+        if np.count_nonzero(join) > 1:
+            return _select(labels, join), int(areas[join].sum())
+    return labels == biggest, int(areas[biggest])

@@ -4,8 +4,8 @@ to its piece.
 The tree grows on a sample of the object's points (and virtual points), in table coordinates: the
 root is oriented by the minimum-area rectangle around the sample's footprint; each step takes the
 leaf whose best cut (:func:`perception.cuts.best_cut`: two pieces on any axis, three stacked on z)
-saves the most box volume, when its pieces' boxes take less than ``split_ratio`` of its own, until
-``max_parts`` leaves. A piece keeps its parent's frame, so its sort orders carry over (no sort
+saves the most box volume, when its pieces' boxes take less than ``split_ratio`` of its own or it
+saves ``perception.cuts.SAVING`` (:func:`perception.cuts.qualifies`), until ``max_parts`` leaves. A piece keeps its parent's frame, so its sort orders carry over (no sort
 per node); each final part tries its own footprint's orientation too (perception.fit). Then every
 point goes down the cuts (:func:`route`) with the same arithmetic as the search, so each lands in
 exactly one leaf.
@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from perception.cuts import best_cut, box_volume
+from perception.cuts import best_cut, box_volume, qualifies
 from perception.hulls import footprint_yaw
 from perception.scaling import yawed
 
@@ -175,7 +175,9 @@ def grow_tree(search: NDArray[np.float64], split: Splitting) -> _Node:
     while len(leaves) < split.max_parts:
         # the leaf whose best cut saves the most volume, if it saves enough
         gains = [
-            (lf.box - lf.cut[0], k) for k, lf in enumerate(leaves) if lf.cut[0] < split.split_ratio * lf.box
+            (lf.box - lf.cut[0], k)
+            for k, lf in enumerate(leaves)
+            if qualifies(lf.cut[0], lf.box, split.split_ratio)
         ]
         if not gains:
             break

@@ -110,8 +110,12 @@ def warm_up() -> None:
     the tools check a result."""
     from perception.perceive import Perceiver
     from perception.result import containment, verify_coverage
+    from perception.table_region import ABOVE, table_region
 
     for pose_known in (True, False):
         result = Perceiver().perceive(warm_frame(pose_known))
         containment(result)
         verify_coverage(result)
+    sides = np.ones((8, 8), dtype=np.uint8)  # two patches of the plane, one surface: the joining
+    sides[:, 3:5] = ABOVE  # (a bin's floor around its heap; the warm-up frame has one patch)
+    table_region(sides, np.ones((8, 8), dtype=np.float32), np.ones((8, 8), dtype=bool), 1)

@@ -126,11 +126,11 @@ def test_a_bins_floor_seen_around_the_heap_is_support() -> None:
 
 
 def test_patches_join_across_a_continuous_surface_not_across_an_occluding_edge() -> None:
-    """perception.table_region.plane_sides marks the pixels above the plane at a depth jump EDGE,
+    """perception.table_region.mark_edges marks the pixels above the plane at a depth jump EDGE,
     and the region does not cross them: a camera 1 m above the table, a 10 cm block parting the
     table (its outline is a jump: two patches stay apart), then a ridge rising smoothly out of
     the table and back (a bin's wall: one region)."""
-    from perception.table_region import ABOVE, EDGE, ON, plane_sides, table_region
+    from perception.table_region import ABOVE, EDGE, ON, mark_edges, plane_sides, table_region
 
     intr = Intrinsics(100, 60, 100.0, 100.0, 49.5, 29.5, 1000.0)
     fu, fv = rays(intr)
@@ -139,10 +139,13 @@ def test_patches_join_across_a_continuous_surface_not_across_an_occluding_edge()
     z[:, 40:60] = 0.9  # a block
     valid = np.ones(z.shape, dtype=bool)
     sides = plane_sides(z, valid, fu, fv, 1, plane.normal, plane.offset, 0.01)
+    mark_edges(sides, z, valid, 1)
     assert (sides[:, 40] == EDGE).all() and (sides[:, 50] == ABOVE).all() and (sides[:, 20] == ON).all()
-    region, area = table_region(sides)
+    region, area = table_region(plane_sides(z, valid, fu, fv, 1, plane.normal, plane.offset, 0.01), z, valid)
     assert region[:, :40].all() and not region[:, 60:].any() and area == 60 * 40
     ridge = np.ones((60, 100), dtype=np.float32)
     ridge[:, 40:60] -= (10 - np.abs(np.arange(40, 60) - 49.5)).astype(np.float32) * 0.01  # 1 cm a column
-    region, area = table_region(plane_sides(ridge, valid, fu, fv, 1, plane.normal, plane.offset, 0.01))
+    region, area = table_region(
+        plane_sides(ridge, valid, fu, fv, 1, plane.normal, plane.offset, 0.01), ridge, valid
+    )
     assert area > 60 * 80 and region[:, :40].all() and region[:, 61:].all()
