@@ -42,9 +42,8 @@ def hollow(local: NDArray[np.float64], cells: int, span: float) -> bool:
     fx, fy = cells / (x1 - x0), cells / (y1 - y0)
     seen = np.zeros((cells, cells), dtype=np.bool_)
     for i in range(n):
-        seen[min(int((local[i, 0] - x0) * fx), cells - 1), min(int((local[i, 1] - y0) * fy), cells - 1)] = (
-            True
-        )
+        a, b = int((local[i, 0] - x0) * fx), int((local[i, 1] - y0) * fy)
+        seen[min(a, cells - 1), min(b, cells - 1)] = True
     for a in range(1, cells - 1):
         for b in range(1, cells - 1):
             if not seen[a, b]:

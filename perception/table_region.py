@@ -5,14 +5,14 @@ seen in two or three pieces around it, a crowded table in many. Each patch is wi
 band of the plane, but a coplanar surface elsewhere (a second table, a chair seat) is too. The
 rule: the patch with the most pixels is the table, and another patch is part of it when it has at
 least ``JOIN_FRACTION`` of that patch's pixels and the two are connected through pixels *on or
-above* the plane (the band or higher) without crossing a depth jump. What stands on a table joins its patches (a
-bin's floor runs up into its walls, which ring the heap); a separate surface is reached from the
-table only across what lies below the plane (the floor seen past the table's edge), across
-nothing (invalid depth), or across an occluding edge (a chair seat seen past a tall can on the
-table). The region's hull gives the slab and the
-rectangle inside which a point within the support tolerance is support (perception.classify), so
-a patch left out stays an obstacle: the rule can only give away an obstacle over a surface that
-is coplanar with the table and joined to it by what stands on it.
+above* the plane (the band or higher) without crossing a depth jump. What stands on a table joins
+its patches (a bin's floor runs up into its walls, which ring the heap); a separate surface is
+reached from the table only across what lies below the plane (the floor seen past the table's
+edge), across nothing (invalid depth), or across an occluding edge (a chair seat seen past a tall
+can on the table). The region's hull gives the slab and the rectangle inside which a point within
+the support tolerance is support (perception.classify); every support point is inside the slab,
+an obstacle, so a patch joined wrongly only over-covers, and a patch left out stays an obstacle of
+its own.
 """
 
 from __future__ import annotations
