@@ -106,6 +106,51 @@ def bin_scene() -> Scene:
     )
 
 
+def random_bin(rng: np.random.Generator) -> tuple[Scene, NDArray[np.float64]]:
+    """A bin of random size (30-60 x 25-45 cm, walls 6-20 cm high and 0.5-2 cm thick; its floor is
+    the table top, z = 0) holding 1-4 boxes and cans at random, and a camera 1.2-1.8 times the bin's
+    longer side from its centre (the bin fills most of the view, as in bin picking), 5-40 deg from
+    the vertical, from any side: the bin kind over its range."""
+    import trimesh
+
+    w, d, h, t = (
+        rng.uniform(0.30, 0.60),
+        rng.uniform(0.25, 0.45),
+        rng.uniform(0.06, 0.20),
+        rng.uniform(0.005, 0.02),
+    )
+    cx, cy = 0.45, 0.10
+    walls = [
+        box([w, t, h], [cx, cy - d / 2 + t / 2, 0.0]),
+        box([w, t, h], [cx, cy + d / 2 - t / 2, 0.0]),
+        box([t, d - 2 * t, h], [cx - w / 2 + t / 2, cy, 0.0]),
+        box([t, d - 2 * t, h], [cx + w / 2 - t / 2, cy, 0.0]),
+    ]
+    objs = []
+    for k in range(int(rng.integers(1, 5))):
+        a, b = rng.uniform(0.03, 0.06, 2)  # half sizes in plan
+        x = rng.uniform(cx - w / 2 + t + a + 0.005, cx + w / 2 - t - a - 0.005)
+        y = rng.uniform(cy - d / 2 + t + b + 0.005, cy + d / 2 - t - b - 0.005)
+        if rng.random() < 0.5:
+            part = box([2 * a, 2 * b, rng.uniform(0.03, 0.12)], [0, 0, 0])
+        else:
+            part = cylinder(min(a, b), rng.uniform(0.04, 0.12), 0.0)
+        objs.append(
+            SceneObject(f"object{k}", [part], _pose(x, y, rng.uniform(0, 90)), (200, 40 + 50 * k, 40))
+        )
+    scene = Scene(
+        objs,
+        table_center=(cx, cy),
+        table_size=(w, d),
+        table_thickness=0.01,
+        extra=[(trimesh.util.concatenate(walls), WALL_ID, (120, 120, 120))],
+        name="bin",
+    )
+    distance = rng.uniform(1.2, 1.8) * max(w, d)  # the bin fills most of the view, as in bin picking
+    camera = default_camera(scene, distance, rng.uniform(5.0, 40.0), rng.uniform(-180.0, 180.0))
+    return scene, camera
+
+
 def wall_scene() -> Scene:
     """No table: a wall 1.2 m in front of the camera (the table is far out of view)."""
     wall = box([0.02, 3.0, 3.0], [1.6, 0.0, -1.5])
@@ -189,8 +234,21 @@ def make(kind: str, *, pose: bool = True, seed: int = 0, noise: NoiseModel | Non
     """Render one frame of ``kind`` (see :data:`KINDS`) with the sensor model ``noise`` (None:
     exact depth); ``pose=False`` leaves the pose out."""
     scene, T, intr = KINDS[kind]()
+    return make_scene(scene, T, intr, pose=pose, seed=seed, noise=noise)
+
+
+def make_scene(
+    scene: Scene,
+    T: NDArray[np.float64],
+    intr: Intrinsics,
+    *,
+    pose: bool = True,
+    seed: int = 0,
+    noise: NoiseModel | None = SENSOR,
+) -> Rendering:
+    """Render ``scene`` from the camera pose ``T`` (base frame) as :func:`make` renders a kind."""
     out = render(scene, intr, T, np.random.default_rng(seed), noise)
-    frame = RGBDFrame(out.depth, intr, out.color, T if pose else None, name=kind)
+    frame = RGBDFrame(out.depth, intr, out.color, T if pose else None, name=scene.name)
     return Rendering(frame, scene, T, out.instances)
 
 

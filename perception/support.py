@@ -13,9 +13,11 @@ the sparse sample of camera-frame points with two tests that need no pose:
 * **supports something**: points 2-40 cm above it inside its hull that are not on another
   candidate plane (objects stand on a table; on an empty table or a wall nothing does).
 
-The support is then the *highest* opaque candidate (nearest the camera along its normal) with a
-quarter of the best opaque candidate's inliers, preferring those that support something: the
-floor is larger but the table stands on it; a chair seat is higher but small. Without a camera
+The support is then the *highest* opaque candidate (nearest the camera along its normal) among
+those that support something, with a quarter of the inliers of the best of them (if none supports
+anything: among all opaque ones, with a quarter of the best one's): the floor is larger but the
+table stands on it; a chair seat is higher but small; a bin's floor holding the heap is the
+support however much empty floor around the bin is in view. Without a camera
 pose there is no gravity to tell a table seen from a rolled or top-down camera from a wall, so a
 plane on which nothing stands is not trusted, and two non-parallel opaque candidates that both
 support things (a table and a wall with as much against it) contradict each other: the caller gets
@@ -117,10 +119,11 @@ def choose(candidates: list[Candidate], pose_given: bool, config: SupportConfig)
             False,
             "every up-facing plane has points seen under it (tops of clutter, no table in view)",
         )
-    best = max(candidates[k].inliers for k in opaque)
-    big = [k for k in opaque if candidates[k].inliers >= config.relative_support * best]
-    holding = [k for k in big if candidates[k].standing >= config.min_standing]
-    pool = holding or big
+    # the quarter is of the best candidate that holds something, if any does: a bin's floor
+    # holding the heap is the support however much of the empty floor around the bin is in view
+    holding = [k for k in opaque if candidates[k].standing >= config.min_standing]
+    best = max(candidates[k].inliers for k in (holding or opaque))
+    pool = [k for k in (holding or opaque) if candidates[k].inliers >= config.relative_support * best]
     pick = min(pool, key=lambda k: candidates[k].offset)  # the highest: nearest the camera
     if not holding and not pose_given:
         return Choice(

@@ -133,3 +133,51 @@ def test_the_bins_floor_is_free_and_its_walls_and_objects_are_covered(seed: int)
     assert seen_free_taken(res, heights=(0.02,)).taken[0] <= 0.15
     middle = np.array([[0.45, 0.15, 0.02]])  # the bin's centre, 2 cm above its floor, in view
     assert not inside_any([o.shape for o in res.objects + res.noise], middle).any()
+
+
+def _random_bin(seed: int):
+    from perception import scene_kinds as sk
+    from perception.perceive import perceive_frame
+
+    scene, camera = sk.random_bin(np.random.default_rng(100 + seed))
+    r = sk.make_scene(scene, camera, sk.REALSENSE_640, seed=seed, noise=None if seed % 2 == 0 else sk.SENSOR)
+    res = perceive_frame(r.frame)
+    assert res.table is not None and res.plane is not None
+    top = res.table.shape.center[2] + res.table.shape.semi_axes[2]  # the slab's top, base frame
+    return r, res, -0.005 < top < 0.03  # the bin's floor (z = 0; the top is 17 mm above the plane)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_random_bins_are_covered_walls_and_objects_inside(seed: int) -> None:
+    """Bins of random size, wall height and thickness, holding 1-4 random objects, seen from a
+    random side and tilt (perception.scene_kinds.random_bin), exact depth on even seeds and the
+    sensor model on odd ones: every workspace point is covered (recomputed from the obstacles),
+    every object and the walls keep >= 99.5 % of their points inside, whichever plane is the
+    support."""
+    from perception import scene_kinds as sk
+    from perception.cloud import flat_points
+    from perception.result import verify_coverage
+
+    r, res, _ = _random_bin(seed)
+    assert res.coverage.coverage == 1.0 and verify_coverage(res).coverage == 1.0
+    s = sk.score(res, r)
+    assert s["min_inside"] >= 0.995, s
+    g = res.grid
+    inst = r.instances[:: g.stride, :: g.stride].reshape(-1)
+    walls = np.flatnonzero((inst == sk.WALL_ID) & g.valid.reshape(-1))
+    pts = flat_points(g.depth, walls, g.intrinsics, g.stride, res.T_base_camera).astype(np.float64)
+    assert inside_any([o.shape for o in res.obstacles], pts).mean() >= 0.995
+
+
+def test_random_bins_floor_is_the_support_and_not_all_given_away() -> None:
+    """Over 16 random bins the support is the bin's floor on at least 13 (measured: 13; on the
+    others RANSAC finds no plane of the floor alone, the room floor is the support and the bin is
+    one obstacle: safe, no picking in it), and where it is, at most 50 % of the seen floor is taken
+    at 2 cm (measured 13-45 %)."""
+    floor = 0
+    for seed in range(16):
+        _, res, on_floor = _random_bin(seed)
+        if on_floor:
+            floor += 1
+            assert seen_free_taken(res, heights=(0.02,)).taken[0] <= 0.5, seed
+    assert floor >= 13

@@ -149,3 +149,24 @@ def test_patches_join_across_a_continuous_surface_not_across_an_occluding_edge()
         plane_sides(ridge, valid, fu, fv, 1, plane.normal, plane.offset, 0.01), ridge, valid
     )
     assert area > 60 * 80 and region[:, :40].all() and region[:, 61:].all()
+
+
+def test_the_support_is_a_quarter_of_the_best_plane_that_holds_something() -> None:
+    """perception.support.choose: a bin's floor holding the heap is the support although the
+    empty room floor around the bin has five times its inliers; a box's top holding a cup is not,
+    beside a table holding objects with ten times its inliers; with nothing held anywhere the
+    largest plane's quarter rule stands (the higher small plane loses)."""
+    from perception.support import Candidate, SupportConfig, choose
+
+    up = np.array([0.0, 0.0, -1.0])
+
+    def cand(offset: float, inliers: int, standing: int) -> Candidate:
+        return Candidate(up, offset, inliers, 0, standing, 0.0)
+
+    cfg = SupportConfig()
+    room, bin_floor = cand(1.6, 2500, 0), cand(0.9, 500, 300)
+    assert choose([room, bin_floor], True, cfg).index == 1
+    table, box_top = cand(1.0, 3000, 400), cand(0.8, 300, 20)
+    assert choose([table, box_top], True, cfg).index == 0
+    floor, seat = cand(1.6, 3000, 0), cand(1.1, 500, 0)  # nothing stands on either
+    assert choose([floor, seat], True, cfg).index == 0
