@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -30,6 +29,7 @@ from perception.errors import FrameError
 from perception.frames import Intrinsics
 from perception.geometry import convex_hull, min_area_angle, oriented_box, rot_z
 from perception.plane_fit import band_moments, sample_moments
+from perception.ransac import ransac_planes
 from perception.support import Choice, SupportConfig, choose, judge
 from perception.table_region import plane_sides, table_region
 
@@ -110,105 +110,6 @@ def expected_up(T_base_camera: NDArray[np.float64] | None) -> NDArray[np.float64
     if T_base_camera is not None:
         return np.asarray(T_base_camera, float)[2, :3].copy()  # row 2 of R_bc = base z in camera frame
     return np.array([0.0, 0.0, -1.0])
-
-
-@numba.njit(cache=True, nogil=True)
-def _greedy_planes(
-    points: NDArray[np.float32],
-    normals: NDArray[np.float32],
-    offsets: NDArray[np.float32],
-    threshold: np.float32,
-    max_planes: int,
-    min_count: int,
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Indices and inlier counts of up to ``max_planes`` hypotheses, greedily: the one with the most
-    inliers, then the most among the points not yet claimed, ... while at least ``min_count``.
-
-    numba rather than one BLAS product: OpenBLAS runs that product on every core, spinning, which
-    doubles the CPU cost on a shared 2-core machine."""
-    k, n = len(normals), len(points)
-    px, py, pz = (
-        points[:, 0].copy(),
-        points[:, 1].copy(),
-        points[:, 2].copy(),
-    )  # contiguous: the loops vectorise
-    inl = np.zeros((k, n), dtype=np.uint8)
-    counts = np.zeros(k, dtype=np.int64)
-    for h in range(k):
-        a, b, c, d = normals[h, 0], normals[h, 1], normals[h, 2], offsets[h]
-        row = inl[h]
-        for i in range(n):
-            row[i] = abs(px[i] * a + py[i] * b + pz[i] * c + d) < threshold
-        count = 0
-        for i in range(n):
-            count += row[i]
-        counts[h] = count
-    picks = np.empty(max_planes, dtype=np.int64)
-    found = np.empty(max_planes, dtype=np.int64)
-    m = 0
-    free = np.ones(n, dtype=np.uint8)  # not claimed by a plane yet
-    new = np.empty(n, dtype=np.uint8)
-    while m < max_planes:
-        best = int(np.argmax(counts))
-        if counts[best] < min_count:
-            break
-        picks[m], found[m] = best, counts[best]
-        m += 1
-        # the best plane claims its inliers: no other plane counts them any more
-        for i in range(n):
-            new[i] = inl[best, i] & free[i]
-            free[i] -= new[i]
-        for h in range(k):
-            row = inl[h]
-            lost = 0
-            for i in range(n):
-                lost += row[i] & new[i]
-            counts[h] -= lost
-    return picks[:m], found[:m]
-
-
-def ransac_planes(
-    points: NDArray[np.float32],
-    up: NDArray[np.float64],
-    max_angle_deg: float,
-    threshold: float,
-    hypotheses: int,
-    min_count: int,
-    max_planes: int,
-    rng: np.random.Generator,
-    prior: Plane | None = None,
-) -> list[tuple[Plane, int]]:
-    """Up to ``max_planes`` planes (normal within ``max_angle_deg`` of ``up``), each with at least
-    ``min_count`` inliers not claimed by a previous one, best first."""
-    n_pts = len(points)
-    if n_pts < 3:
-        return []
-    idx = rng.integers(0, n_pts, size=(hypotheses, 3))
-    p0, p1, p2 = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
-    normals = np.cross(p1 - p0, p2 - p0).astype(np.float64)
-    norm = np.linalg.norm(normals, axis=1)
-    ok = norm > 1e-9
-    normals, p0 = normals[ok] / norm[ok, None], p0[ok]
-    offsets = -np.einsum("ij,ij->i", normals, p0)
-    flip = offsets < 0  # orient so that the camera (origin) is on the positive side
-    normals[flip] *= -1
-    offsets[flip] *= -1
-    if prior is not None:
-        normals = np.vstack([normals, prior.normal])
-        offsets = np.append(offsets, prior.offset)
-    keep = normals @ up >= math.cos(math.radians(max_angle_deg))
-    normals, offsets = normals[keep], offsets[keep]
-    if len(normals) == 0:
-        return []
-    picks, counts = _greedy_planes(
-        np.ascontiguousarray(points, dtype=np.float32),
-        normals.astype(np.float32),
-        offsets.astype(np.float32),
-        np.float32(threshold),
-        int(max_planes),
-        int(min_count),
-    )
-    return [(Plane(normals[b].copy(), float(offsets[b])), int(c)) for b, c in zip(picks, counts)]
 
 
 def refine_plane(
@@ -326,12 +227,13 @@ def candidate_planes(
     tol = config.up_tolerance_given_deg if T_base_camera is not None else config.up_tolerance_deg
     rng = np.random.default_rng(config.seed)
     min_count = max(30, int(config.min_support * len(sample)))
+    known = None if prior is None else (prior.normal, prior.offset)
     planes = ransac_planes(
-        sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, prior
+        sample, up, tol, config.inlier_threshold, config.hypotheses, min_count, config.max_planes, rng, known
     )
     merged: list[Plane] = []  # near-duplicates of one plane: the best-supported wins
-    for plane, _ in planes:
-        plane = refine_on_sample(sample, plane, config.inlier_threshold)
+    for normal, offset, _ in planes:
+        plane = refine_on_sample(sample, Plane(normal, offset), config.inlier_threshold)
         if not any(
             abs(plane.offset - q.offset) < config.merge_distance and plane.normal @ q.normal > 0.99
             for q in merged

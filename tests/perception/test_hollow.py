@@ -170,14 +170,14 @@ def test_random_bins_are_covered_walls_and_objects_inside(seed: int) -> None:
 
 
 def test_random_bins_floor_is_the_support_and_not_all_given_away() -> None:
-    """Over 16 random bins the support is the bin's floor on at least 13 (measured: 13; on the
-    others RANSAC finds no plane of the floor alone, the room floor is the support and the bin is
-    one obstacle: safe, no picking in it), and where it is, at most 50 % of the seen floor is taken
-    at 2 cm (measured 13-45 %)."""
+    """Over 16 random bins the support is the bin's floor on at least 15 (measured: 15; on the
+    other the bin's floor is under 5 % of the sample: the room floor is the support and the bin
+    one obstacle, safe, no picking in it), and where it is, at most 50 % of the seen floor is
+    taken at 2 cm (measured 13-42 %)."""
     floor = 0
     for seed in range(16):
         _, res, on_floor = _random_bin(seed)
         if on_floor:
             floor += 1
             assert seen_free_taken(res, heights=(0.02,)).taken[0] <= 0.5, seed
-    assert floor >= 13
+    assert floor >= 15

@@ -10,7 +10,8 @@ import pytest
 
 from perception.cloud import pixel_points, rays, valid_mask
 from perception.frames import Intrinsics
-from perception.table import Plane, TableConfig, find_table, ransac_planes, refine_plane
+from perception.ransac import ransac_planes
+from perception.table import Plane, TableConfig, find_table, refine_plane
 from perception.table_region import ON, plane_sides
 
 INTR = Intrinsics(160, 120, 120.0, 120.0, 79.5, 59.5, 1000.0)
@@ -44,9 +45,9 @@ def test_ransac_finds_both_planes_and_refinement_is_exact() -> None:
     rows, cols = np.nonzero(valid[::3, ::3])
     pts = pixel_points(z, rows * 3, cols * 3, INTR)
     planes = ransac_planes(pts, up, 45.0, 0.01, 128, 30, 3, np.random.default_rng(0))
-    offsets = sorted(round(p.offset, 2) for p, _ in planes)
+    offsets = sorted(round(o, 2) for _, o, _ in planes)
     assert offsets[:2] == [0.6, 1.3]
-    assert sum(c for _, c in planes) <= len(pts)  # each point counted for one plane only
+    assert sum(c for _, _, c in planes) <= len(pts)  # each point counted for one plane only
     rough = Plane(up + [0.01, 0.0, 0.0], 0.605)
     rough = Plane(rough.normal / np.linalg.norm(rough.normal), rough.offset)
     fine = refine_plane(z, valid, INTR, 1, 2, rough, 0.02)

@@ -168,6 +168,8 @@ def test_live_joints_remove_the_arm(ports, procs, nowhere, arm_dataset, source) 
         assert any("joint positions are not known" in w for w in client.sets[1].warnings)
     finally:
         stop.set()
+        if thread.is_alive():
+            thread.join(timeout=5)  # its last put before the session closes (no put on a closed one)
         client.close()
     code, _, err = procs.stop(node)
     assert code == 0, err
