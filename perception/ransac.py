@@ -118,7 +118,7 @@ def _local_triples(
     (itself when it has fewer than two neighbours: a degenerate triple, dropped by the caller)."""
     first = rng.integers(0, len(points), size=k)
     u = rng.random((k, 2))
-    return _neighbours_at(np.ascontiguousarray(points, dtype=np.float32), first, u, float(radius) ** 2)
+    return _neighbours_at(points, first, u, float(radius) ** 2)
 
 
 def ransac_planes(
@@ -137,6 +137,7 @@ def ransac_planes(
     n_pts = len(points)
     if n_pts < 3:
         return []
+    points = np.ascontiguousarray(points, dtype=np.float32)  # one layout for both kernels
     idx = rng.integers(0, n_pts, size=(hypotheses, 3))
     idx = np.vstack([idx, _local_triples(points, LOCAL_HYPOTHESES, LOCAL_RADIUS, rng)])
     p0, p1, p2 = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
@@ -156,7 +157,7 @@ def ransac_planes(
     if len(normals) == 0:
         return []
     picks, counts = _greedy_planes(
-        np.ascontiguousarray(points, dtype=np.float32),
+        points,
         normals.astype(np.float32),
         offsets.astype(np.float32),
         np.float32(threshold),

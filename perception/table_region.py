@@ -23,7 +23,10 @@ from numpy.typing import NDArray
 
 JOIN_FRACTION = 0.02  # a patch with this fraction of the largest patch's pixels may join it
 BELOW, ON, ABOVE, EDGE = 0, 1, 2, 3  # plane_sides' codes (BELOW also for an invalid pixel; EDGE: mark_edges)
-JUMP, JUMP_RELATIVE = 0.02, 0.02  # m, and per m of depth: a depth step this large is an occluding edge
+# m, and per m of depth: a depth step this large is an occluding edge. Coarser than the
+# segmentation's 1 cm + 2 % (perception.segment): its neighbours are adjacent pixels, the region
+# grid's are 2 or 3 pixels apart
+JUMP, JUMP_RELATIVE = 0.02, 0.02
 
 
 @numba.njit(cache=True, nogil=True)
